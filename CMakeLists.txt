@@ -1,0 +1,99 @@
+cmake_minimum_required(VERSION 3.25)
+project(grove VERSION 0.1.0 LANGUAGES CXX)
+
+set(GROVE_CUDA AUTO CACHE STRING "Build the CUDA backend: AUTO (when nvcc is found), ON or OFF")
+set_property(CACHE GROVE_CUDA PROPERTY STRINGS AUTO ON OFF)
+option(GROVE_TESTS "Build the tests" ON)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+
+include(CheckLanguage)
+set(GROVE_HAVE_CUDA OFF)
+if(GROVE_CUDA STREQUAL "ON" OR GROVE_CUDA STREQUAL "AUTO")
+  check_language(CUDA)
+  if(CMAKE_CUDA_COMPILER)
+    if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES)
+      set(CMAKE_CUDA_ARCHITECTURES 90)
+    endif()
+    enable_language(CUDA)
+    set(CMAKE_CUDA_STANDARD 20)
+    set(CMAKE_CUDA_STANDARD_REQUIRED ON)
+    find_package(CUDAToolkit REQUIRED)
+    set(GROVE_HAVE_CUDA ON)
+  elseif(GROVE_CUDA STREQUAL "ON")
+    message(FATAL_ERROR "GROVE_CUDA=ON but no CUDA compiler was found")
+  endif()
+endif()
+message(STATUS "grove: CUDA backend ${GROVE_HAVE_CUDA}")
+
+find_package(TBB REQUIRED)
+find_package(fmt REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(tinyobjloader REQUIRED)
+find_package(LibLZMA REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(STB REQUIRED IMPORTED_TARGET stb)
+find_package(Threads REQUIRED)
+
+# Host code must not fuse multiply-adds: ray generation and Morton codes are bit-identical
+# between the backends (device code uses explicitly rounded intrinsics there).
+set(GROVE_HOST_FLAGS -ffp-contract=off -Wall -Wextra)
+
+add_library(grove_core INTERFACE)
+target_include_directories(grove_core INTERFACE
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>)
+
+add_library(grove
+  src/cpu/lbvh.cpp
+  src/cpu/sah.cpp
+  src/cpu/bvh_util.cpp
+  src/cpu/trace.cpp
+  src/cpu/rays.cpp
+  src/cpu/api.cpp
+  src/io/ply.cpp
+  src/io/obj.cpp
+  src/io/inst.cpp
+  src/io/file.cpp
+  src/io/image.cpp
+  src/io/scene.cpp
+  src/io/generators.cpp
+  src/io/binary.cpp)
+target_link_libraries(grove PUBLIC grove_core TBB::tbb Threads::Threads
+  PRIVATE fmt::fmt nlohmann_json::nlohmann_json tinyobjloader::tinyobjloader LibLZMA::LibLZMA PkgConfig::STB)
+target_compile_options(grove PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${GROVE_HOST_FLAGS}>)
+target_compile_definitions(grove PUBLIC GROVE_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+
+if(GROVE_HAVE_CUDA)
+  file(GLOB GROVE_CUDA_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/cuda/*.cu)
+  target_sources(grove PRIVATE ${GROVE_CUDA_SOURCES})
+  target_link_libraries(grove PUBLIC CUDA::cudart)
+  target_compile_definitions(grove PUBLIC GROVE_WITH_CUDA=1)
+  target_compile_options(grove PRIVATE
+    $<$<COMPILE_LANGUAGE:CUDA>:--expt-relaxed-constexpr --extended-lambda -lineinfo -Xcompiler=-ffp-contract=off>)
+  set_target_properties(grove PROPERTIES CUDA_SEPARABLE_COMPILATION OFF)
+else()
+  target_sources(grove PRIVATE src/cpu/no_cuda.cpp)
+  target_compile_definitions(grove PUBLIC GROVE_WITH_CUDA=0)
+endif()
+
+add_executable(grove_cli tools/grove.cpp tools/bench.cpp)
+if(GROVE_HAVE_CUDA)
+  target_sources(grove_cli PRIVATE tools/bench_cuda.cpp)
+else()
+  target_sources(grove_cli PRIVATE tools/bench_nocuda.cpp)
+endif()
+set_target_properties(grove_cli PROPERTIES OUTPUT_NAME grove)
+target_link_libraries(grove_cli PRIVATE grove fmt::fmt nlohmann_json::nlohmann_json CLI11::CLI11)
+target_compile_options(grove_cli PRIVATE ${GROVE_HOST_FLAGS})
+
+if(GROVE_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

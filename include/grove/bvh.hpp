@@ -1,0 +1,124 @@
+// The traversal layout (one for every builder and kernel), its view, and the owning host BVH.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "grove/types.hpp"
+
+namespace grove {
+
+// Aila & Laine's 64-byte node, read as four 16-byte loads: both children's boxes (xy of
+// child 0, xy of child 1, z of both) and then the child references. The two spare ints of
+// the last load hold the parent (for the stackless kernels) and the split axis.
+//
+// A child reference >= 0 is an inner node index. A negative reference r is a leaf:
+// ~r = (first << 4) | count, covering tris[first, first + count). count == 0 is the empty
+// leaf that pads the root of a one-leaf tree; its box is a copy of its sibling's.
+// axis_info bits 0-1: the split axis; bit 2: child 1 (not child 0) lies on the low side of
+// that axis, i.e. is the near child for a ray with a non-negative direction on it.
+struct alignas(16) BvhNode {
+    float c0_lo_x, c0_hi_x, c0_lo_y, c0_hi_y;
+    float c1_lo_x, c1_hi_x, c1_lo_y, c1_hi_y;
+    float c0_lo_z, c0_hi_z, c1_lo_z, c1_hi_z;
+    int32_t child[2];
+    int32_t parent;  // -1 at the root
+    int32_t axis_info;
+};
+static_assert(sizeof(BvhNode) == 64, "BvhNode is 64 bytes");
+
+constexpr int max_leaf_size_limit = 15;
+constexpr int64_t max_triangles = int64_t(1) << 27;
+
+GROVE_HD int32_t make_leaf_ref(int32_t first, int32_t count) { return ~((first << 4) | count); }
+GROVE_HD bool is_leaf_ref(int32_t ref) { return ref < 0; }
+GROVE_HD int32_t leaf_first(int32_t ref) { return (~ref) >> 4; }
+GROVE_HD int32_t leaf_count(int32_t ref) { return (~ref) & 15; }
+GROVE_HD int axis_of(int32_t axis_info) { return axis_info & 3; }
+GROVE_HD bool low_child_is_1(int32_t axis_info) { return (axis_info & 4) != 0; }
+
+GROVE_HD Aabb child_box(const BvhNode& n, int k) {
+    return k == 0 ? Aabb{{n.c0_lo_x, n.c0_lo_y, n.c0_lo_z}, {n.c0_hi_x, n.c0_hi_y, n.c0_hi_z}}
+                  : Aabb{{n.c1_lo_x, n.c1_lo_y, n.c1_lo_z}, {n.c1_hi_x, n.c1_hi_y, n.c1_hi_z}};
+}
+GROVE_HD void set_child_box(BvhNode& n, int k, Aabb b) {
+    if (k == 0) {
+        n.c0_lo_x = b.lo.x; n.c0_hi_x = b.hi.x; n.c0_lo_y = b.lo.y; n.c0_hi_y = b.hi.y;
+        n.c0_lo_z = b.lo.z; n.c0_hi_z = b.hi.z;
+    } else {
+        n.c1_lo_x = b.lo.x; n.c1_hi_x = b.hi.x; n.c1_lo_y = b.lo.y; n.c1_hi_y = b.hi.y;
+        n.c1_lo_z = b.lo.z; n.c1_hi_z = b.hi.z;
+    }
+}
+
+// A triangle in leaf order, as three 16-byte loads. prim is the input triangle index.
+struct alignas(16) PackedTri {
+    Vec3 v0;
+    int32_t prim;
+    Vec3 v1;
+    float pad1;
+    Vec3 v2;
+    float pad2;
+};
+static_assert(sizeof(PackedTri) == 48, "PackedTri is 48 bytes");
+
+// What kernels take by value. The root is node 0. Works for host and device memory alike.
+struct BvhView {
+    const BvhNode* nodes = nullptr;
+    const PackedTri* tris = nullptr;
+    int32_t node_count = 0;
+    int32_t tri_count = 0;
+    int32_t depth = 0;  // longest root-to-leaf path in nodes; the stack kernels check it
+};
+
+enum class Builder { lbvh, sah };
+// LBVH stage-4 variants (GPU); the CPU backend implements `baseline` and `fused` semantics
+// with the same result.
+enum class LbvhVariant { baseline, shared_memory, fused_apetrei };
+
+struct BuildConfig {
+    Builder builder = Builder::lbvh;
+    LbvhVariant variant = LbvhVariant::baseline;
+    int morton_bits = 30;     // 30 or 63
+    int max_leaf_size = 4;    // 1..15
+    int sah_bins = 16;        // binned SAH only
+    int block_count = 0;      // GPU grid size for the scaling study; 0 = fill the device
+};
+
+// SAH cost constants used by BvhStats::sah_cost.
+constexpr float sah_traversal_cost = 1.0f;
+constexpr float sah_intersection_cost = 1.0f;
+
+struct BvhStats {
+    double sah_cost = 0;  // (Ct * sum inner area + Ci * sum leaf area * count) / root area
+    int depth = 0;        // longest root-to-leaf path, counted in nodes
+    int64_t inner_nodes = 0;
+    int64_t leaves = 0;
+    std::vector<int64_t> leaf_size_histogram;  // index = leaf size
+};
+
+struct BuildStats {
+    BvhStats bvh;
+    std::vector<std::pair<std::string, double>> stages_ms;  // in order
+    double total_ms = 0;
+};
+
+// Owning host BVH in the traversal layout.
+struct HostBvh {
+    std::vector<BvhNode> nodes;
+    std::vector<PackedTri> tris;
+    int32_t depth = 0;
+    BvhView view() const {
+        return {nodes.data(), tris.data(), static_cast<int32_t>(nodes.size()),
+                static_cast<int32_t>(tris.size()), depth};
+    }
+};
+
+const char* to_string(Builder b);
+const char* to_string(LbvhVariant v);
+Builder parse_builder(const std::string& s);
+LbvhVariant parse_variant(const std::string& s);
+void validate_config(const BuildConfig& cfg);
+
+}  // namespace grove

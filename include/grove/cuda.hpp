@@ -1,0 +1,127 @@
+// The CUDA backend: device BVHs, the LBVH builders and the traversal kernels. Only
+// available when grove was built with GROVE_WITH_CUDA.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <cuda_runtime_api.h>
+
+#include "grove/bvh.hpp"
+#include "grove/mesh.hpp"
+#include "grove/rays.hpp"
+#include "grove/types.hpp"
+
+namespace grove::cuda {
+
+// Throws grove::Error with the call's text and CUDA's message.
+void check(cudaError_t e, const char* what, const char* file, int line);
+#define GROVE_CUDA_CHECK(call) ::grove::cuda::check((call), #call, __FILE__, __LINE__)
+// After a launch: launch-configuration errors (and, with GROVE_SYNC_CHECK=1, execution errors).
+void check_launch(const char* kernel, const char* file, int line);
+#define GROVE_CUDA_CHECK_LAUNCH(name) ::grove::cuda::check_launch((name), __FILE__, __LINE__)
+
+bool device_present();
+
+struct DeviceInfo {
+    std::string name;
+    int sm_count = 0;
+    int max_threads_per_sm = 0;
+    int clock_mhz = 0;
+    int memory_clock_mhz = 0;
+    int memory_bus_bits = 0;
+    size_t l2_bytes = 0;
+    size_t global_bytes = 0;
+    int driver_version = 0;
+    int runtime_version = 0;
+    int cc_major = 0, cc_minor = 0;
+};
+DeviceInfo device_info();
+
+// Untyped device allocation with RAII; grows on demand (never inside a timed region).
+class DeviceBuffer {
+public:
+    DeviceBuffer() = default;
+    explicit DeviceBuffer(size_t bytes) { reserve(bytes); }
+    ~DeviceBuffer();
+    DeviceBuffer(DeviceBuffer&& o) noexcept : ptr_(o.ptr_), bytes_(o.bytes_) { o.ptr_ = nullptr; o.bytes_ = 0; }
+    DeviceBuffer& operator=(DeviceBuffer&& o) noexcept;
+    DeviceBuffer(const DeviceBuffer&) = delete;
+    DeviceBuffer& operator=(const DeviceBuffer&) = delete;
+    void reserve(size_t bytes);  // keeps nothing when it grows; throws grove::Error on OOM
+    void* data() const { return ptr_; }
+    size_t size() const { return bytes_; }
+    template <class T>
+    T* as() const { return static_cast<T*>(ptr_); }
+
+private:
+    void* ptr_ = nullptr;
+    size_t bytes_ = 0;
+};
+
+// A mesh copied to the device.
+class DeviceMesh {
+public:
+    explicit DeviceMesh(const MeshView& host);
+    MeshView view() const { return view_; }
+
+private:
+    DeviceBuffer vertices_, indices_;
+    MeshView view_;
+};
+
+// A BVH in device memory in the traversal layout.
+class DeviceBvh {
+public:
+    BvhView view() const;
+    HostBvh download() const;
+    void upload(const HostBvh& h);
+
+    DeviceBuffer nodes, tris;
+    int32_t node_count = 0, tri_count = 0, depth = 0;
+};
+
+// Reusable scratch of the builders: allocation happens in reserve(), never inside build().
+class BuildWorkspace {
+public:
+    BuildWorkspace();
+    ~BuildWorkspace();
+    void reserve(int64_t triangles, const BuildConfig& cfg);
+    struct Impl;
+    Impl* impl() const { return impl_; }
+
+private:
+    Impl* impl_;
+};
+
+struct BuildTiming {
+    bool enabled = true;  // CUDA events around each stage (then build() synchronises)
+};
+
+// The LBVH builders on the device. Writes the tree into out (whose buffers are grown
+// outside the timed region). Stats: per-stage ms from CUDA events, SAH cost and depth.
+BuildStats build_lbvh(const MeshView& device_mesh, const BuildConfig& cfg, BuildWorkspace& ws, DeviceBvh& out,
+                      cudaStream_t stream = nullptr, BuildTiming timing = {});
+
+// Traversal kernels, by name (kernel_names()). Rays and hits are device pointers.
+std::vector<std::string> kernel_names();
+const char* default_kernel_name();
+struct TraceLaunch {
+    int block_size = 0;     // chosen from device properties when 0
+    int grid_size = 0;
+    std::string kernel;
+};
+TraceLaunch trace(const BvhView& device_bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit,
+                  const std::string& kernel, cudaStream_t stream = nullptr);
+
+// GPU ray generation, bit-identical to the CPU generators.
+void generate_primary_rays(const CameraFrame& cam, Ray* rays, cudaStream_t stream = nullptr);
+// Returns the number of secondary rays written (samples per primary hit, in pixel order).
+int64_t generate_secondary_rays(const MeshView& device_mesh, const Ray* primary, const Hit* hits, int64_t n,
+                                const SecondaryParams& p, Ray* out, DeviceBuffer& scratch,
+                                cudaStream_t stream = nullptr);
+
+// Device-to-device copy bandwidth (bytes read + written per second), for the floor.
+double measure_copy_bandwidth(size_t bytes = size_t(1) << 30);
+
+}  // namespace grove::cuda

@@ -1,0 +1,109 @@
+// Ray/box slab test and the watertight ray/triangle test (Woop, Benthin, Wald 2013).
+#pragma once
+#include <cstdint>
+
+#include "src/core/math.hpp"
+
+namespace grove {
+
+// Per-ray data for the box test. Zero direction components are replaced by a tiny value
+// of the same sign (as in Aila & Laine's kernels) so no 0 * inf = NaN can arise.
+struct RayBoxPre {
+    Vec3 inv_dir;
+    Vec3 org_inv;  // org * inv_dir
+};
+
+GROVE_HD float safe_inv(float d) {
+    const float eps = 8.271806e-25f;  // 2^-80
+    const float dd = fabsf(d) > eps ? d : copysignf(eps, d);
+    return 1.0f / dd;
+}
+
+GROVE_HD RayBoxPre make_ray_box_pre(const Ray& r) {
+    RayBoxPre p;
+    p.inv_dir = {safe_inv(r.dir.x), safe_inv(r.dir.y), safe_inv(r.dir.z)};
+    p.org_inv = {r.org.x * p.inv_dir.x, r.org.y * p.inv_dir.y, r.org.z * p.inv_dir.z};
+    return p;
+}
+
+// Multiplying the far distance by 1 + 2 gamma(3) makes the test conservative, so rounding
+// never culls a box that the exact ray touches (Ize 2013; pbrt-v4).
+constexpr float box_far_scale = 1.0000003576278687f;
+
+// Returns the entry distance and whether [tmin, tmax] overlaps the slab interval.
+GROVE_HD bool ray_box(const RayBoxPre& p, float lox, float hix, float loy, float hiy, float loz,
+                      float hiz, float tmin, float tmax, float& t_entry) {
+    const float x0 = lox * p.inv_dir.x - p.org_inv.x, x1 = hix * p.inv_dir.x - p.org_inv.x;
+    const float y0 = loy * p.inv_dir.y - p.org_inv.y, y1 = hiy * p.inv_dir.y - p.org_inv.y;
+    const float z0 = loz * p.inv_dir.z - p.org_inv.z, z1 = hiz * p.inv_dir.z - p.org_inv.z;
+    const float tn = max_f(max_f(min_f(x0, x1), min_f(y0, y1)), max_f(min_f(z0, z1), tmin));
+    const float tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), max_f(z0, z1)) * box_far_scale;
+    t_entry = tn;
+    return tn <= min_f(tf, tmax);
+}
+
+GROVE_HD bool ray_box(const RayBoxPre& p, const Aabb& b, float tmin, float tmax, float& t_entry) {
+    return ray_box(p, b.lo.x, b.hi.x, b.lo.y, b.hi.y, b.lo.z, b.hi.z, tmin, tmax, t_entry);
+}
+
+// Per-ray data for the watertight test: the axis permutation and shear.
+struct RayTriPre {
+    int kx, ky, kz;
+    float sx, sy, sz;
+};
+
+GROVE_HD RayTriPre make_ray_tri_pre(const Ray& r) {
+    const Vec3 ad = {fabsf(r.dir.x), fabsf(r.dir.y), fabsf(r.dir.z)};
+    RayTriPre p;
+    p.kz = largest_axis(ad);
+    p.kx = p.kz == 2 ? 0 : p.kz + 1;
+    p.ky = p.kx == 2 ? 0 : p.kx + 1;
+    if (get(r.dir, p.kz) < 0.0f) {
+        const int t = p.kx;
+        p.kx = p.ky;
+        p.ky = t;
+    }
+    const float dz = get(r.dir, p.kz);
+    p.sx = get(r.dir, p.kx) / dz;
+    p.sy = get(r.dir, p.ky) / dz;
+    p.sz = 1.0f / dz;
+    return p;
+}
+
+// Watertight ray/triangle test. On a hit with t in [tmin, tmax] writes t and the barycentrics of
+// v1 (u) and v2 (v). Degenerate triangles (det == 0) are never hit. Both faces count.
+GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, Vec3 v2, float tmin,
+                           float tmax, float& t_out, float& u_out, float& v_out) {
+    const Vec3 a = v0 - r.org, b = v1 - r.org, c = v2 - r.org;
+    const float ax = get(a, p.kx) - p.sx * get(a, p.kz);
+    const float ay = get(a, p.ky) - p.sy * get(a, p.kz);
+    const float bx = get(b, p.kx) - p.sx * get(b, p.kz);
+    const float by = get(b, p.ky) - p.sy * get(b, p.kz);
+    const float cx = get(c, p.kx) - p.sx * get(c, p.kz);
+    const float cy = get(c, p.ky) - p.sy * get(c, p.kz);
+    float U = cx * by - cy * bx;
+    float V = ax * cy - ay * cx;
+    float W = bx * ay - by * ax;
+    if (U == 0.0f || V == 0.0f || W == 0.0f) {
+        // Exact enough in double: the products of floats are exact, so the sign is right.
+        U = static_cast<float>(static_cast<double>(cx) * by - static_cast<double>(cy) * bx);
+        V = static_cast<float>(static_cast<double>(ax) * cy - static_cast<double>(ay) * cx);
+        W = static_cast<float>(static_cast<double>(bx) * ay - static_cast<double>(by) * ax);
+    }
+    if ((U < 0.0f || V < 0.0f || W < 0.0f) && (U > 0.0f || V > 0.0f || W > 0.0f)) return false;
+    const float det = U + V + W;
+    if (det == 0.0f) return false;
+    const float az = p.sz * get(a, p.kz);
+    const float bz = p.sz * get(b, p.kz);
+    const float cz = p.sz * get(c, p.kz);
+    const float T = U * az + V * bz + W * cz;
+    const float inv_det = 1.0f / det;
+    const float t = T * inv_det;
+    if (!(t >= tmin && t <= tmax)) return false;
+    t_out = t;
+    u_out = V * inv_det;
+    v_out = W * inv_det;
+    return true;
+}
+
+}  // namespace grove

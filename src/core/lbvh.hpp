@@ -1,0 +1,206 @@
+// Per-element bodies of the LBVH builders (Karras 2012 four stages; Apetrei 2014 fused
+// single pass), shared by the CPU backend and the CUDA kernels.
+#pragma once
+#include <cstdint>
+
+#if defined(__CUDACC__)
+#include <cuda/atomic>
+#else
+#include <atomic>
+#endif
+
+#include "grove/bvh.hpp"
+#include "grove/mesh.hpp"
+#include "src/core/karras.hpp"
+#include "src/core/morton.hpp"
+
+namespace grove {
+
+// The bottom-up passes' synchronisation: the first thread to reach a node returns, the
+// second continues. acq_rel makes the first thread's box (stored before its increment)
+// visible to the second (which loads after its own increment). The seed had no fences here.
+GROVE_HD int atomic_visit(int32_t* counter) {
+#if GROVE_ON_DEVICE
+    cuda::atomic_ref<int32_t, cuda::thread_scope_device> a(*counter);
+    return a.fetch_add(1, cuda::memory_order_acq_rel);
+#else
+    std::atomic_ref<int32_t> a(*counter);
+    return a.fetch_add(1, std::memory_order_acq_rel);
+#endif
+}
+
+GROVE_HD void load_triangle(const MeshView& m, uint32_t prim, Vec3& a, Vec3& b, Vec3& c) {
+    a = m.vertices[m.indices[3 * static_cast<int64_t>(prim) + 0]];
+    b = m.vertices[m.indices[3 * static_cast<int64_t>(prim) + 1]];
+    c = m.vertices[m.indices[3 * static_cast<int64_t>(prim) + 2]];
+}
+
+GROVE_HD Aabb prim_box(const MeshView& m, uint32_t prim) {
+    Vec3 a, b, c;
+    load_triangle(m, prim, a, b, c);
+    return triangle_box(a, b, c);
+}
+
+// Stage 1: Morton code of triangle i (ids start as the identity).
+template <class Key>
+GROVE_HD void morton_step(const MeshView& m, const MortonFrame& f, Key* keys, uint32_t* ids, int64_t i) {
+    keys[i] = morton_of_box<Key>(prim_box(m, static_cast<uint32_t>(i)), f);
+    ids[i] = static_cast<uint32_t>(i);
+}
+
+// Scratch of the Karras builder; n leaves (sorted order), n - 1 internal nodes.
+struct KarrasArrays {
+    int32_t* child;        // 2 per internal node: >= 0 internal, ~l leaf l
+    int32_t* parent;       // internal node's parent; -1 at the root
+    int32_t* leaf_parent;  // per leaf
+    int32_t* range_first;  // per internal node
+    int32_t* range_last;
+    int32_t* out_index;    // per internal node: kept flag (1/0), then its exclusive scan
+    Aabb* slot_box;        // 2 per internal node: the box the first arriving child left
+    int32_t* visits;       // per internal node, zeroed before stage 4
+};
+
+// Stage 3: internal node i. A node is kept as an output node when it covers more than
+// max_leaf primitives; smaller subtrees collapse into one leaf.
+template <class Key>
+GROVE_HD void karras_step(const Key* keys, int n, int max_leaf, const KarrasArrays& k, int i) {
+    const KarrasNode node = karras_node(keys, n, i);
+    const int32_t l = karras_left_child(node), r = karras_right_child(node);
+    k.child[2 * i] = l;
+    k.child[2 * i + 1] = r;
+    if (l >= 0) k.parent[l] = i; else k.leaf_parent[~l] = i;
+    if (r >= 0) k.parent[r] = i; else k.leaf_parent[~r] = i;
+    if (i == 0) k.parent[0] = -1;
+    k.range_first[i] = node.first;
+    k.range_last[i] = node.last;
+    k.out_index[i] = node.last - node.first + 1 > max_leaf ? 1 : 0;
+    k.visits[i] = 0;  // stage 4's counters, zeroed here instead of by a separate memset
+}
+
+// Output reference of radix-tree child `c` (after the out_index scan).
+GROVE_HD int32_t karras_output_ref(const KarrasArrays& k, int max_leaf, int32_t c) {
+    if (c < 0) return make_leaf_ref(~c, 1);
+    const int32_t size = k.range_last[c] - k.range_first[c] + 1;
+    return size <= max_leaf ? make_leaf_ref(k.range_first[c], size) : k.out_index[c];
+}
+
+GROVE_HD void pack_triangle(const MeshView& m, uint32_t prim, PackedTri* tris, int64_t slot, Aabb& box) {
+    Vec3 a, b, c;
+    load_triangle(m, prim, a, b, c);
+    PackedTri t;
+    t.v0 = a;
+    t.prim = static_cast<int32_t>(prim);
+    t.v1 = b;
+    t.pad1 = 0.0f;
+    t.v2 = c;
+    t.pad2 = 0.0f;
+    tris[slot] = t;
+    box = triangle_box(a, b, c);
+}
+
+GROVE_HD BvhNode make_node(Aabb b0, Aabb b1, int32_t r0, int32_t r1, int32_t parent) {
+    BvhNode o;
+    set_child_box(o, 0, b0);
+    set_child_box(o, 1, b1);
+    o.child[0] = r0;
+    o.child[1] = r1;
+    o.parent = parent;
+    o.axis_info = split_axis_info(b0, b1);
+    return o;
+}
+
+// Stage 4 (baseline): the thread of sorted leaf i packs its triangle, then climbs. At each
+// node the first arrival stores its box and stops; the second merges, writes the output
+// node if the node is kept, and climbs on.
+GROVE_HD void karras_bottom_up_step(const MeshView& m, const uint32_t* ids, int max_leaf, const KarrasArrays& k,
+                                    BvhNode* out, PackedTri* tris, int i) {
+    Aabb box;
+    pack_triangle(m, ids[i], tris, i, box);
+    int32_t from = ~i;
+    int32_t node = k.leaf_parent[i];
+    while (node >= 0) {
+        const int side = k.child[2 * node] == from ? 0 : 1;
+        k.slot_box[2 * node + side] = box;
+        if (atomic_visit(&k.visits[node]) == 0) return;
+        const Aabb other = k.slot_box[2 * node + 1 - side];
+        const Aabb b0 = side == 0 ? box : other;
+        const Aabb b1 = side == 0 ? other : box;
+        box = merge(b0, b1);
+        const int32_t oi = k.out_index[node];
+        if (k.range_last[node] - k.range_first[node] + 1 > max_leaf) {
+            const int32_t p = k.parent[node];
+            out[oi] = make_node(b0, b1, karras_output_ref(k, max_leaf, k.child[2 * node]),
+                                karras_output_ref(k, max_leaf, k.child[2 * node + 1]),
+                                p < 0 ? -1 : k.out_index[p]);
+        }
+        from = node;
+        node = k.parent[node];
+    }
+}
+
+// The whole tree as one leaf (n <= max_leaf): child 1 is the empty leaf with a copy of the box.
+GROVE_HD BvhNode single_leaf_root(Aabb box, int32_t n) {
+    return make_node(box, box, make_leaf_ref(0, n), make_leaf_ref(0, 0), -1);
+}
+
+// ---- Apetrei 2014: hierarchy and boxes in one bottom-up pass ----
+// Internal nodes are named by their split index s (keys s and s+1 differ there) and written
+// to output slot s + 1; the root goes to slot 0. Slots of collapsed nodes and the root's own
+// slot are marked unused (both children 0: node 0 is never a child), so every slot is defined.
+GROVE_HD void mark_unused_slot(BvhNode& n) {
+    n.child[0] = 0;
+    n.child[1] = 0;
+}
+GROVE_HD bool is_unused_slot(const BvhNode& n) { return n.child[0] == 0 && n.child[1] == 0; }
+
+struct ApetreiArrays {
+    Aabb* slot_box;       // 2 per split: box left by the first arriving child
+    int32_t* slot_ref;    // 2 per split: its output reference
+    int32_t* slot_end;    // 2 per split: its range's far end (first for a left child, last for a right)
+    int32_t* visits;      // per split, zeroed
+};
+
+template <class Key>
+GROVE_HD void apetrei_step(const MeshView& m, const Key* keys, const uint32_t* ids, int n, int max_leaf,
+                           const ApetreiArrays& a, BvhNode* out, PackedTri* tris, int i) {
+    Aabb box;
+    pack_triangle(m, ids[i], tris, i, box);
+    int first = i, last = i;
+    int32_t ref = make_leaf_ref(i, 1);
+    for (;;) {
+        const ApetreiParent p = apetrei_parent(keys, n, first, last);
+        const int side = p.is_right_child ? 1 : 0;
+        const int slot = 2 * p.split + side;
+        a.slot_box[slot] = box;
+        a.slot_ref[slot] = ref;
+        a.slot_end[slot] = side == 0 ? first : last;
+        if (atomic_visit(&a.visits[p.split]) == 0) return;
+        const int o = 2 * p.split + 1 - side;
+        const Aabb other = a.slot_box[o];
+        const Aabb b0 = side == 0 ? box : other;
+        const Aabb b1 = side == 0 ? other : box;
+        const int32_t r0 = side == 0 ? ref : a.slot_ref[o];
+        const int32_t r1 = side == 0 ? a.slot_ref[o] : ref;
+        if (side == 0) last = a.slot_end[o]; else first = a.slot_end[o];
+        box = merge(b0, b1);
+        const int size = last - first + 1;
+        if (first == 0 && last == n - 1) {
+            out[0] = make_node(b0, b1, r0, r1, -1);
+            mark_unused_slot(out[p.split + 1]);
+            // The children wrote slot p.split + 1 as their parent before the root was known.
+            if (r0 >= 0) out[r0].parent = 0;
+            if (r1 >= 0) out[r1].parent = 0;
+            return;
+        }
+        if (size > max_leaf) {
+            const ApetreiParent pp = apetrei_parent(keys, n, first, last);
+            ref = p.split + 1;
+            out[ref] = make_node(b0, b1, r0, r1, pp.split + 1);
+        } else {
+            ref = make_leaf_ref(first, size);
+            mark_unused_slot(out[p.split + 1]);
+        }
+    }
+}
+
+}  // namespace grove

@@ -1,0 +1,114 @@
+// Vector and box operations, written once for host and device.
+#pragma once
+#include <cmath>
+#include <cstdint>
+
+#include "grove/types.hpp"
+
+namespace grove {
+
+// Arithmetic that the device compiler may not fuse into FMAs. Code whose result must be
+// bit-identical on CPU and GPU (ray generation, Morton codes) uses these; the host build
+// compiles with -ffp-contract=off.
+GROVE_HD float mul_rn(float a, float b) {
+#if GROVE_ON_DEVICE
+    return __fmul_rn(a, b);
+#else
+    return a * b;
+#endif
+}
+GROVE_HD float add_rn(float a, float b) {
+#if GROVE_ON_DEVICE
+    return __fadd_rn(a, b);
+#else
+    return a + b;
+#endif
+}
+GROVE_HD float sub_rn(float a, float b) {
+#if GROVE_ON_DEVICE
+    return __fsub_rn(a, b);
+#else
+    return a - b;
+#endif
+}
+GROVE_HD float div_rn(float a, float b) {
+#if GROVE_ON_DEVICE
+    return __fdiv_rn(a, b);
+#else
+    return a / b;
+#endif
+}
+GROVE_HD float sqrt_rn(float a) {
+#if GROVE_ON_DEVICE
+    return __fsqrt_rn(a);
+#else
+    return std::sqrt(a);
+#endif
+}
+
+GROVE_HD float min_f(float a, float b) { return fminf(a, b); }
+GROVE_HD float max_f(float a, float b) { return fmaxf(a, b); }
+
+GROVE_HD Vec3 operator+(Vec3 a, Vec3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+GROVE_HD Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+GROVE_HD Vec3 operator*(Vec3 a, float s) { return {a.x * s, a.y * s, a.z * s}; }
+GROVE_HD Vec3 operator*(float s, Vec3 a) { return {a.x * s, a.y * s, a.z * s}; }
+GROVE_HD Vec3 vmin(Vec3 a, Vec3 b) { return {min_f(a.x, b.x), min_f(a.y, b.y), min_f(a.z, b.z)}; }
+GROVE_HD Vec3 vmax(Vec3 a, Vec3 b) { return {max_f(a.x, b.x), max_f(a.y, b.y), max_f(a.z, b.z)}; }
+GROVE_HD float dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+GROVE_HD Vec3 cross(Vec3 a, Vec3 b) {
+    return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+GROVE_HD float length(Vec3 a) { return std::sqrt(dot(a, a)); }
+
+// Exactly rounded versions (no contraction), for bit-identical host/device results.
+GROVE_HD Vec3 add_rn(Vec3 a, Vec3 b) { return {add_rn(a.x, b.x), add_rn(a.y, b.y), add_rn(a.z, b.z)}; }
+GROVE_HD Vec3 sub_rn(Vec3 a, Vec3 b) { return {sub_rn(a.x, b.x), sub_rn(a.y, b.y), sub_rn(a.z, b.z)}; }
+GROVE_HD Vec3 scale_rn(Vec3 a, float s) { return {mul_rn(a.x, s), mul_rn(a.y, s), mul_rn(a.z, s)}; }
+GROVE_HD float dot_rn(Vec3 a, Vec3 b) {
+    return add_rn(add_rn(mul_rn(a.x, b.x), mul_rn(a.y, b.y)), mul_rn(a.z, b.z));
+}
+GROVE_HD Vec3 cross_rn(Vec3 a, Vec3 b) {
+    return {sub_rn(mul_rn(a.y, b.z), mul_rn(a.z, b.y)), sub_rn(mul_rn(a.z, b.x), mul_rn(a.x, b.z)),
+            sub_rn(mul_rn(a.x, b.y), mul_rn(a.y, b.x))};
+}
+GROVE_HD Vec3 normalize_rn(Vec3 a) {
+    const float inv = div_rn(1.0f, sqrt_rn(dot_rn(a, a)));
+    return scale_rn(a, inv);
+}
+
+GROVE_HD bool is_finite(float x) {
+#if GROVE_ON_DEVICE
+    return isfinite(x);
+#else
+    return std::isfinite(x);
+#endif
+}
+GROVE_HD bool is_finite(Vec3 v) { return is_finite(v.x) && is_finite(v.y) && is_finite(v.z); }
+
+// ---- boxes ----
+GROVE_HD Aabb empty_box() {
+    const float inf = INFINITY;
+    return {{inf, inf, inf}, {-inf, -inf, -inf}};
+}
+GROVE_HD Aabb merge(Aabb a, Aabb b) { return {vmin(a.lo, b.lo), vmax(a.hi, b.hi)}; }
+GROVE_HD Aabb merge(Aabb a, Vec3 p) { return {vmin(a.lo, p), vmax(a.hi, p)}; }
+GROVE_HD Aabb triangle_box(Vec3 a, Vec3 b, Vec3 c) { return {vmin(vmin(a, b), c), vmax(vmax(a, b), c)}; }
+// Box centre, computed without FMA so both backends give the same Morton codes.
+GROVE_HD Vec3 box_center(Aabb b) { return scale_rn(add_rn(b.lo, b.hi), 0.5f); }
+GROVE_HD bool box_is_empty(Aabb b) { return b.lo.x > b.hi.x || b.lo.y > b.hi.y || b.lo.z > b.hi.z; }
+GROVE_HD bool box_contains(Aabb outer, Aabb inner) {
+    return inner.lo.x >= outer.lo.x && inner.lo.y >= outer.lo.y && inner.lo.z >= outer.lo.z &&
+           inner.hi.x <= outer.hi.x && inner.hi.y <= outer.hi.y && inner.hi.z <= outer.hi.z;
+}
+GROVE_HD float half_area(Aabb b) {
+    if (box_is_empty(b)) return 0.0f;
+    const Vec3 d = b.hi - b.lo;
+    return d.x * d.y + d.y * d.z + d.z * d.x;
+}
+GROVE_HD int largest_axis(Vec3 d) {
+    return (d.x >= d.y && d.x >= d.z) ? 0 : (d.y >= d.z ? 1 : 2);
+}
+GROVE_HD float get(Vec3 v, int axis) { return axis == 0 ? v.x : (axis == 1 ? v.y : v.z); }
+
+}  // namespace grove

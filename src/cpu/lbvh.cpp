@@ -1,0 +1,150 @@
+// CPU LBVH: the four Karras stages and Apetrei's fused pass, on the shared per-element code.
+#include <algorithm>
+#include <vector>
+
+#include <tbb/parallel_reduce.h>
+#include <tbb/parallel_sort.h>
+#include <tbb/parallel_scan.h>
+
+#include "grove/cpu.hpp"
+#include "grove/error.hpp"
+#include "src/core/lbvh.hpp"
+#include "src/cpu/lbvh_cpu.hpp"
+#include "src/cpu/parallel.hpp"
+#include "src/cpu/timer.hpp"
+
+namespace grove {
+namespace {
+
+Aabb centroid_bounds_cpu(const MeshView& m) {
+    return tbb::parallel_reduce(
+        tbb::blocked_range<int64_t>(0, m.triangle_count, 4096), empty_box(),
+        [&](const tbb::blocked_range<int64_t>& r, Aabb acc) {
+            for (int64_t i = r.begin(); i != r.end(); ++i)
+                acc = merge(acc, box_center(prim_box(m, static_cast<uint32_t>(i))));
+            return acc;
+        },
+        [](Aabb a, Aabb b) { return merge(a, b); });
+}
+
+template <class Key>
+void morton_codes(const MeshView& m, std::vector<Key>& keys, std::vector<uint32_t>& ids) {
+    const int64_t n = m.triangle_count;
+    const MortonFrame frame = make_morton_frame(centroid_bounds_cpu(m), MortonTraits<Key>::bits_per_axis);
+    keys.resize(n);
+    ids.resize(n);
+    cpu::for_each_index(n, [&](int64_t i) { morton_step<Key>(m, frame, keys.data(), ids.data(), i); });
+}
+
+// (key, id) order is what a stable radix sort of keys with ids as values gives.
+template <class Key>
+void sort_pairs(std::vector<Key>& keys, std::vector<uint32_t>& ids) {
+    const int64_t n = static_cast<int64_t>(keys.size());
+    std::vector<std::pair<Key, uint32_t>> pairs(n);
+    cpu::for_each_index(n, [&](int64_t i) { pairs[i] = {keys[i], ids[i]}; });
+    tbb::parallel_sort(pairs.begin(), pairs.end());
+    cpu::for_each_index(n, [&](int64_t i) {
+        keys[i] = pairs[i].first;
+        ids[i] = pairs[i].second;
+    });
+}
+
+template <class Key>
+void sorted_keys(const MeshView& m, std::vector<Key>& keys, std::vector<uint32_t>& ids) {
+    morton_codes<Key>(m, keys, ids);
+    sort_pairs<Key>(keys, ids);
+}
+
+template <class Key>
+HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
+    cpu::Stopwatch sw;
+    const int n = static_cast<int>(m.triangle_count);
+    const int max_leaf = cfg.max_leaf_size;
+    std::vector<Key> keys;
+    std::vector<uint32_t> ids;
+    morton_codes<Key>(m, keys, ids);
+    const double t_morton = sw.lap_ms();
+    sort_pairs<Key>(keys, ids);
+    const double t_sort = sw.lap_ms();
+
+    HostBvh bvh;
+    bvh.tris.resize(n);
+    double t_hier = 0, t_boxes = 0;
+    if (n <= max_leaf) {
+        Aabb box = empty_box();
+        for (int i = 0; i < n; ++i) {
+            Aabb b;
+            pack_triangle(m, ids[i], bvh.tris.data(), i, b);
+            box = merge(box, b);
+        }
+        bvh.nodes = {single_leaf_root(box, n)};
+        t_boxes = sw.lap_ms();
+    } else if (cfg.variant == LbvhVariant::fused_apetrei) {
+        std::vector<Aabb> slot_box(2 * (n - 1));
+        std::vector<int32_t> slot_ref(2 * (n - 1)), slot_end(2 * (n - 1)), visits(n - 1, 0);
+        bvh.nodes.assign(n, BvhNode{});
+        const ApetreiArrays a{slot_box.data(), slot_ref.data(), slot_end.data(), visits.data()};
+        cpu::for_each_index(n, [&](int64_t i) {
+            apetrei_step<Key>(m, keys.data(), ids.data(), n, max_leaf, a, bvh.nodes.data(), bvh.tris.data(),
+                              static_cast<int>(i));
+        });
+        t_boxes = sw.lap_ms();
+    } else {
+        std::vector<int32_t> child(2 * (n - 1)), parent(n - 1), leaf_parent(n), first(n - 1), last(n - 1),
+            out_index(n - 1), visits(n - 1, 0);
+        std::vector<Aabb> slot_box(2 * (n - 1));
+        const KarrasArrays k{child.data(), parent.data(), leaf_parent.data(), first.data(), last.data(),
+                             out_index.data(), slot_box.data(), visits.data()};
+        cpu::for_each_index(n - 1, [&](int64_t i) { karras_step<Key>(keys.data(), n, max_leaf, k, static_cast<int>(i)); });
+        // Exclusive scan of the kept flags gives the compact output index of each kept node.
+        int32_t kept = 0;
+        for (int i = 0; i < n - 1; ++i) {
+            const int32_t f = out_index[i];
+            out_index[i] = kept;
+            kept += f;
+        }
+        t_hier = sw.lap_ms();
+        bvh.nodes.resize(kept);
+        cpu::for_each_index(n, [&](int64_t i) {
+            karras_bottom_up_step(m, ids.data(), max_leaf, k, bvh.nodes.data(), bvh.tris.data(), static_cast<int>(i));
+        });
+        t_boxes = sw.lap_ms();
+    }
+    if (stats) {
+        stats->stages_ms = {{"morton", t_morton}, {"sort", t_sort}, {"hierarchy", t_hier}, {"boxes", t_boxes}};
+        stats->total_ms = t_morton + t_sort + t_hier + t_boxes;
+    }
+    return bvh;
+}
+
+}  // namespace
+
+void lbvh_sorted_keys_cpu(const MeshView& mesh, int morton_bits, std::vector<uint64_t>& keys,
+                          std::vector<uint32_t>& ids) {
+    validate_mesh(mesh, "mesh");
+    if (morton_bits == 30) {
+        std::vector<uint32_t> k;
+        sorted_keys<uint32_t>(mesh, k, ids);
+        keys.assign(k.begin(), k.end());
+    } else if (morton_bits == 63) {
+        sorted_keys<uint64_t>(mesh, keys, ids);
+    } else {
+        throw Error("morton_bits must be 30 or 63");
+    }
+}
+
+HostBvh build_lbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats) {
+    return cfg.morton_bits == 63 ? build_lbvh<uint64_t>(mesh, cfg, stats) : build_lbvh<uint32_t>(mesh, cfg, stats);
+}
+
+HostBvh build_bvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats) {
+    validate_config(cfg);
+    validate_mesh(mesh, "mesh");
+    HostBvh bvh = cfg.builder == Builder::sah ? build_sah_cpu(mesh, cfg, stats) : build_lbvh_cpu(mesh, cfg, stats);
+    const BvhStats s = compute_bvh_stats(bvh.view());
+    bvh.depth = s.depth;
+    if (stats) stats->bvh = s;
+    return bvh;
+}
+
+}  // namespace grove

@@ -1,0 +1,76 @@
+// CPU traversal: the shared stack and stackless bodies, and the brute-force reference.
+#include <cmath>
+#include <string>
+
+#include "grove/cpu.hpp"
+#include "grove/error.hpp"
+#include "src/core/lbvh.hpp"
+#include "src/core/traverse.hpp"
+#include "src/cpu/parallel.hpp"
+
+namespace grove {
+
+const char* to_string(CpuKernel k) {
+    switch (k) {
+        case CpuKernel::stackless: return "stackless_hapala";
+        case CpuKernel::brute_force: return "brute_force";
+        default: return "stack";
+    }
+}
+CpuKernel parse_cpu_kernel(const std::string& s) {
+    if (s == "stack" || s == "while_while") return CpuKernel::stack;
+    if (s == "stackless" || s == "stackless_hapala") return CpuKernel::stackless;
+    if (s == "brute" || s == "brute_force") return CpuKernel::brute_force;
+    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless or brute_force)");
+}
+
+void validate_rays(const Ray* rays, int64_t n) {
+    for (int64_t i = 0; i < n; ++i) {
+        const Ray& r = rays[i];
+        if (!is_finite(r.org) || !is_finite(r.dir) || std::isnan(r.tmin) || std::isnan(r.tmax))
+            throw Error("ray " + std::to_string(i) + " has a NaN or infinite origin/direction or a NaN range");
+        if (r.dir.x == 0.0f && r.dir.y == 0.0f && r.dir.z == 0.0f)
+            throw Error("ray " + std::to_string(i) + " has a zero direction");
+    }
+}
+
+void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit, CpuKernel kernel) {
+    if (kernel == CpuKernel::brute_force) throw Error("trace_cpu: brute_force needs the mesh; use trace_brute_force");
+    if (kernel == CpuKernel::stack && bvh.depth > traversal_stack_size + 1)
+        throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds the stack kernels' limit of " +
+                    std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
+    const DirectNodeLoader ln{bvh.nodes};
+    const DirectTriLoader lt{bvh.tris};
+    cpu::for_each_index(
+        n,
+        [&](int64_t i) {
+            if (kernel == CpuKernel::stack)
+                hits[i] = any_hit ? trace_stack<true>(ln, lt, rays[i]) : trace_stack<false>(ln, lt, rays[i]);
+            else
+                hits[i] = any_hit ? trace_stackless<true>(ln, lt, rays[i]) : trace_stackless<false>(ln, lt, rays[i]);
+        },
+        256);
+}
+
+void trace_brute_force(const MeshView& m, const Ray* rays, Hit* hits, int64_t n, bool any_hit) {
+    cpu::for_each_index(
+        n,
+        [&](int64_t i) {
+            const Ray& r = rays[i];
+            const RayTriPre pre = make_ray_tri_pre(r);
+            Hit h = miss_hit(r);
+            for (int64_t p = 0; p < m.triangle_count; ++p) {
+                Vec3 a, b, c;
+                load_triangle(m, static_cast<uint32_t>(p), a, b, c);
+                float t, u, v;
+                if (ray_triangle(r, pre, a, b, c, r.tmin, h.t, t, u, v)) {
+                    h = {t, static_cast<int32_t>(p), u, v};
+                    if (any_hit) break;
+                }
+            }
+            hits[i] = h;
+        },
+        16);
+}
+
+}  // namespace grove

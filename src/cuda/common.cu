@@ -1,0 +1,146 @@
+// CUDA error checks, device queries, buffers, device meshes and BVHs.
+#include <cstdlib>
+#include <string>
+
+#include "grove/error.hpp"
+#include "src/cuda/common.cuh"
+
+namespace grove::cuda {
+
+void check(cudaError_t e, const char* what, const char* file, int line) {
+    if (e == cudaSuccess) return;
+    cudaGetLastError();  // clear a sticky-free error so later calls can proceed
+    throw Error(std::string("CUDA error in ") + what + " (" + file + ":" + std::to_string(line) +
+                "): " + cudaGetErrorName(e) + ": " + cudaGetErrorString(e));
+}
+
+void check_launch(const char* kernel, const char* file, int line) {
+    check(cudaGetLastError(), kernel, file, line);
+    static const bool sync = [] {
+        const char* s = std::getenv("GROVE_SYNC_CHECK");
+        return s && std::string(s) == "1";
+    }();
+    if (sync) check(cudaDeviceSynchronize(), kernel, file, line);
+}
+
+bool device_present() {
+    int n = 0;
+    if (cudaGetDeviceCount(&n) != cudaSuccess) {
+        cudaGetLastError();
+        return false;
+    }
+    return n > 0;
+}
+
+DeviceInfo device_info() {
+    DeviceInfo d;
+    int dev = 0;
+    GROVE_CUDA_CHECK(cudaGetDevice(&dev));
+    cudaDeviceProp p{};
+    GROVE_CUDA_CHECK(cudaGetDeviceProperties(&p, dev));
+    d.name = p.name;
+    d.sm_count = p.multiProcessorCount;
+    d.max_threads_per_sm = p.maxThreadsPerMultiProcessor;
+    d.l2_bytes = p.l2CacheSize;
+    d.global_bytes = p.totalGlobalMem;
+    d.cc_major = p.major;
+    d.cc_minor = p.minor;
+    int v = 0;
+    if (cudaDeviceGetAttribute(&v, cudaDevAttrClockRate, dev) == cudaSuccess) d.clock_mhz = v / 1000;
+    if (cudaDeviceGetAttribute(&v, cudaDevAttrMemoryClockRate, dev) == cudaSuccess) d.memory_clock_mhz = v / 1000;
+    if (cudaDeviceGetAttribute(&v, cudaDevAttrGlobalMemoryBusWidth, dev) == cudaSuccess) d.memory_bus_bits = v;
+    cudaGetLastError();
+    GROVE_CUDA_CHECK(cudaDriverGetVersion(&d.driver_version));
+    GROVE_CUDA_CHECK(cudaRuntimeGetVersion(&d.runtime_version));
+    return d;
+}
+
+DeviceBuffer::~DeviceBuffer() {
+    if (ptr_) cudaFree(ptr_);
+}
+
+DeviceBuffer& DeviceBuffer::operator=(DeviceBuffer&& o) noexcept {
+    if (this != &o) {
+        if (ptr_) cudaFree(ptr_);
+        ptr_ = o.ptr_;
+        bytes_ = o.bytes_;
+        o.ptr_ = nullptr;
+        o.bytes_ = 0;
+    }
+    return *this;
+}
+
+void DeviceBuffer::reserve(size_t bytes) {
+    if (bytes <= bytes_) return;
+    if (ptr_) GROVE_CUDA_CHECK(cudaFree(ptr_));
+    ptr_ = nullptr;
+    bytes_ = 0;
+    const cudaError_t e = cudaMalloc(&ptr_, bytes);
+    if (e == cudaErrorMemoryAllocation) {
+        cudaGetLastError();
+        ptr_ = nullptr;
+        size_t free_b = 0, total_b = 0;
+        cudaMemGetInfo(&free_b, &total_b);
+        throw Error("out of GPU memory: cannot allocate " + std::to_string(bytes >> 20) + " MiB (" +
+                    std::to_string(free_b >> 20) + " MiB free of " + std::to_string(total_b >> 20) + ")");
+    }
+    check(e, "cudaMalloc", __FILE__, __LINE__);
+    bytes_ = bytes;
+}
+
+DeviceMesh::DeviceMesh(const MeshView& h) {
+    validate_mesh(h, "mesh");
+    vertices_.reserve(sizeof(Vec3) * h.vertex_count);
+    indices_.reserve(sizeof(uint32_t) * 3 * h.triangle_count);
+    GROVE_CUDA_CHECK(cudaMemcpy(vertices_.data(), h.vertices, sizeof(Vec3) * h.vertex_count, cudaMemcpyHostToDevice));
+    GROVE_CUDA_CHECK(
+        cudaMemcpy(indices_.data(), h.indices, sizeof(uint32_t) * 3 * h.triangle_count, cudaMemcpyHostToDevice));
+    view_ = {vertices_.as<Vec3>(), indices_.as<uint32_t>(), h.vertex_count, h.triangle_count};
+}
+
+BvhView DeviceBvh::view() const {
+    return {nodes.as<BvhNode>(), tris.as<PackedTri>(), node_count, tri_count, depth};
+}
+
+HostBvh DeviceBvh::download() const {
+    HostBvh h;
+    h.nodes.resize(node_count);
+    h.tris.resize(tri_count);
+    h.depth = depth;
+    GROVE_CUDA_CHECK(cudaMemcpy(h.nodes.data(), nodes.data(), sizeof(BvhNode) * node_count, cudaMemcpyDeviceToHost));
+    GROVE_CUDA_CHECK(cudaMemcpy(h.tris.data(), tris.data(), sizeof(PackedTri) * tri_count, cudaMemcpyDeviceToHost));
+    return h;
+}
+
+void DeviceBvh::upload(const HostBvh& h) {
+    nodes.reserve(sizeof(BvhNode) * h.nodes.size());
+    tris.reserve(sizeof(PackedTri) * h.tris.size());
+    GROVE_CUDA_CHECK(cudaMemcpy(nodes.data(), h.nodes.data(), sizeof(BvhNode) * h.nodes.size(), cudaMemcpyHostToDevice));
+    GROVE_CUDA_CHECK(cudaMemcpy(tris.data(), h.tris.data(), sizeof(PackedTri) * h.tris.size(), cudaMemcpyHostToDevice));
+    node_count = static_cast<int32_t>(h.nodes.size());
+    tri_count = static_cast<int32_t>(h.tris.size());
+    depth = h.depth;
+}
+
+double measure_copy_bandwidth(size_t bytes) {
+    DeviceBuffer a(bytes), b(bytes);
+    GROVE_CUDA_CHECK(cudaMemset(a.data(), 1, bytes));
+    cudaEvent_t e0, e1;
+    GROVE_CUDA_CHECK(cudaEventCreate(&e0));
+    GROVE_CUDA_CHECK(cudaEventCreate(&e1));
+    float best = 1e30f;
+    for (int r = 0; r < 12; ++r) {
+        GROVE_CUDA_CHECK(cudaEventRecord(e0));
+        GROVE_CUDA_CHECK(cudaMemcpyAsync(b.data(), a.data(), bytes, cudaMemcpyDeviceToDevice));
+        GROVE_CUDA_CHECK(cudaEventRecord(e1));
+        GROVE_CUDA_CHECK(cudaEventSynchronize(e1));
+        float ms = 0;
+        GROVE_CUDA_CHECK(cudaEventElapsedTime(&ms, e0, e1));
+        if (r >= 2 && ms < best) best = ms;
+    }
+    cudaEventDestroy(e0);
+    cudaEventDestroy(e1);
+    return 2.0 * static_cast<double>(bytes) / (best * 1e-3);  // read + write
+}
+
+}  // namespace grove::cuda

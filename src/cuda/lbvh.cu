@@ -1,0 +1,397 @@
+// GPU LBVH: Karras 2012's four stages (stage 4 in global or shared memory) and Apetrei 2014's
+// fused pass, on the per-element bodies of src/core/lbvh.hpp. The output lands in the
+// traversal layout on the device; nothing goes through the host.
+#include <cub/block/block_reduce.cuh>
+#include <cub/device/device_radix_sort.cuh>
+#include <cub/device/device_scan.cuh>
+#include <cuda/atomic>
+
+#include "grove/error.hpp"
+#include "src/core/lbvh.hpp"
+#include "src/cuda/common.cuh"
+
+namespace grove::cuda {
+
+// ---- workspace ----
+struct BuildWorkspace::Impl {
+    int64_t capacity = -1;
+    int key_bytes = 0;
+    DeviceBuffer keys[2], ids[2];
+    DeviceBuffer child, parent, leaf_parent, first, last, flags, out_index, slot_box, slot_ref, slot_end, visits;
+    DeviceBuffer cub_temp;
+    size_t cub_bytes = 0;
+    DeviceBuffer small;  // centroid bounds (6 ordered ints), Morton frame, node count, stats
+    int32_t* host_count = nullptr;  // pinned
+    cudaEvent_t ev[6]{};
+    Impl() {
+        for (auto& e : ev) GROVE_CUDA_CHECK(cudaEventCreate(&e));
+        GROVE_CUDA_CHECK(cudaMallocHost(&host_count, sizeof(int32_t) * 4));
+    }
+    ~Impl() {
+        for (auto& e : ev) cudaEventDestroy(e);
+        cudaFreeHost(host_count);
+    }
+};
+
+BuildWorkspace::BuildWorkspace() : impl_(new Impl) {}
+BuildWorkspace::~BuildWorkspace() { delete impl_; }
+
+namespace {
+
+struct SmallBlock {
+    int32_t bounds[6];  // ordered-int encoded min xyz, max xyz
+    MortonFrame frame;
+    int32_t node_count;
+    int32_t depth;
+    double sah_sum;
+    unsigned long long leaves;
+    unsigned long long inner;
+    unsigned long long histogram[max_leaf_size_limit + 1];
+};
+
+// Floats as ints that order like the floats (for atomicMin/Max).
+__device__ __forceinline__ int32_t float_to_ordered(float f) {
+    const int32_t i = __float_as_int(f);
+    return i >= 0 ? i : i ^ 0x7fffffff;
+}
+__device__ __forceinline__ float ordered_to_float(int32_t i) { return __int_as_float(i >= 0 ? i : i ^ 0x7fffffff); }
+
+__global__ void init_small(SmallBlock* s) {
+    for (int k = 0; k < 3; ++k) {
+        s->bounds[k] = float_to_ordered(INFINITY);
+        s->bounds[3 + k] = float_to_ordered(-INFINITY);
+    }
+}
+
+constexpr int reduce_block = 256;
+
+__global__ void __launch_bounds__(reduce_block) centroid_bounds_kernel(MeshView m, SmallBlock* s) {
+    Aabb acc = empty_box();
+    GROVE_GRID_STRIDE(i, m.triangle_count) acc = merge(acc, box_center(prim_box(m, static_cast<uint32_t>(i))));
+    using Reduce = cub::BlockReduce<float, reduce_block>;
+    __shared__ typename Reduce::TempStorage tmp;
+    const float v[6] = {acc.lo.x, acc.lo.y, acc.lo.z, -acc.hi.x, -acc.hi.y, -acc.hi.z};
+    for (int k = 0; k < 6; ++k) {
+        const float r = Reduce(tmp).Reduce(v[k], cuda::minimum<float>{});
+        if (threadIdx.x == 0) {
+            if (k < 3) atomicMin(&s->bounds[k], float_to_ordered(r));
+            else atomicMax(&s->bounds[k], float_to_ordered(-r));
+        }
+        __syncthreads();  // tmp is reused
+    }
+}
+
+__global__ void make_frame_kernel(SmallBlock* s, int bits_per_axis) {
+    Aabb b;
+    b.lo = {ordered_to_float(s->bounds[0]), ordered_to_float(s->bounds[1]), ordered_to_float(s->bounds[2])};
+    b.hi = {ordered_to_float(s->bounds[3]), ordered_to_float(s->bounds[4]), ordered_to_float(s->bounds[5])};
+    s->frame = make_morton_frame(b, bits_per_axis);
+}
+
+template <class Key>
+__global__ void morton_kernel(MeshView m, const SmallBlock* s, Key* keys, uint32_t* ids) {
+    const MortonFrame f = s->frame;
+    GROVE_GRID_STRIDE(i, m.triangle_count) morton_step<Key>(m, f, keys, ids, i);
+}
+
+template <class Key>
+__global__ void karras_kernel(const Key* keys, int n, int max_leaf, KarrasArrays k) {
+    GROVE_GRID_STRIDE(i, n - 1) karras_step<Key>(keys, n, max_leaf, k, static_cast<int>(i));
+}
+
+__global__ void bottom_up_kernel(MeshView m, const uint32_t* ids, int n, int max_leaf, KarrasArrays k, BvhNode* out,
+                                 PackedTri* tris) {
+    GROVE_GRID_STRIDE(i, n) karras_bottom_up_step(m, ids, max_leaf, k, out, tris, static_cast<int>(i));
+}
+
+// Stage 4 with shared memory (the seed's variant): a block owns a chunk of `block` sorted
+// leaves. A node whose range lies inside the chunk has both children climbed by this block,
+// so its counter and the first child's box live in shared memory; the Karras node index of
+// such a node is inside its range, hence inside the chunk (slot = index - chunk start). Nodes
+// that straddle chunks use the global path. Every thread of a block runs the same number of
+// loop iterations, so all of them reach each __syncthreads() (partial chunks included).
+constexpr int shared_block = 256;
+
+__global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView m, const uint32_t* ids, int n,
+                                                                        int max_leaf, KarrasArrays k, BvhNode* out,
+                                                                        PackedTri* tris) {
+    __shared__ int32_t s_visits[shared_block];
+    __shared__ Aabb s_box[2 * shared_block];
+    const int64_t chunks = (n + shared_block - 1) / shared_block;
+    for (int64_t chunk = blockIdx.x; chunk < chunks; chunk += gridDim.x) {
+        const int lo = static_cast<int>(chunk * shared_block);
+        const int hi = min(n, lo + shared_block) - 1;  // inclusive
+        s_visits[threadIdx.x] = 0;
+        __syncthreads();
+        const int i = lo + static_cast<int>(threadIdx.x);
+        if (i < n) {
+            Aabb box;
+            pack_triangle(m, ids[i], tris, i, box);
+            int32_t from = ~i;
+            int32_t node = k.leaf_parent[i];
+            while (node >= 0) {
+                const int side = k.child[2 * node] == from ? 0 : 1;
+                const int first = k.range_first[node], last = k.range_last[node];
+                const bool local = first >= lo && last <= hi;
+                Aabb other;
+                if (local) {
+                    const int sl = node - lo;
+                    s_box[2 * sl + side] = box;
+                    cuda::atomic_ref<int32_t, cuda::thread_scope_block> c(s_visits[sl]);
+                    if (c.fetch_add(1, cuda::memory_order_acq_rel) == 0) break;
+                    other = s_box[2 * sl + 1 - side];
+                } else {
+                    k.slot_box[2 * node + side] = box;
+                    if (atomic_visit(&k.visits[node]) == 0) break;
+                    other = k.slot_box[2 * node + 1 - side];
+                }
+                const Aabb b0 = side == 0 ? box : other;
+                const Aabb b1 = side == 0 ? other : box;
+                box = merge(b0, b1);
+                if (last - first + 1 > max_leaf) {
+                    const int32_t p = k.parent[node];
+                    out[k.out_index[node]] = make_node(b0, b1, karras_output_ref(k, max_leaf, k.child[2 * node]),
+                                                       karras_output_ref(k, max_leaf, k.child[2 * node + 1]),
+                                                       p < 0 ? -1 : k.out_index[p]);
+                }
+                from = node;
+                node = k.parent[node];
+            }
+        }
+        __syncthreads();  // before the next chunk reuses the shared arrays
+    }
+}
+
+template <class Key>
+__global__ void apetrei_kernel(MeshView m, const Key* keys, const uint32_t* ids, int n, int max_leaf, ApetreiArrays a,
+                               BvhNode* out, PackedTri* tris) {
+    GROVE_GRID_STRIDE(i, n) apetrei_step<Key>(m, keys, ids, n, max_leaf, a, out, tris, static_cast<int>(i));
+}
+
+__global__ void single_leaf_kernel(MeshView m, const uint32_t* ids, int n, BvhNode* out, PackedTri* tris) {
+    if (blockIdx.x != 0 || threadIdx.x != 0) return;
+    Aabb box = empty_box();
+    for (int i = 0; i < n; ++i) {
+        Aabb b;
+        pack_triangle(m, ids[i], tris, i, b);
+        box = merge(box, b);
+    }
+    out[0] = single_leaf_root(box, n);
+}
+
+__global__ void count_kernel(const int32_t* flags, const int32_t* scan, int n_inner, SmallBlock* s) {
+    s->node_count = scan[n_inner - 1] + flags[n_inner - 1];
+}
+
+// Statistics, outside the timed region: per node slot, its children's SAH terms; the depth
+// by climbing from every leaf.
+__global__ void stats_kernel(const BvhNode* nodes, int count, SmallBlock* s) {
+    GROVE_GRID_STRIDE(i, count) {
+        const BvhNode n = nodes[i];
+        if (i > 0 && is_unused_slot(n)) continue;
+        double sum = i == 0 ? sah_traversal_cost * half_area(merge(child_box(n, 0), child_box(n, 1))) : 0.0;
+        atomicAdd(&s->inner, 1ull);
+        for (int c = 0; c < 2; ++c) {
+            const int32_t r = n.child[c];
+            const float a = half_area(child_box(n, c));
+            if (is_leaf_ref(r)) {
+                const int cnt = leaf_count(r);
+                if (cnt == 0) continue;
+                sum += sah_intersection_cost * a * cnt;
+                atomicAdd(&s->leaves, 1ull);
+                atomicAdd(&s->histogram[cnt], 1ull);
+                int depth = 2;
+                for (int32_t p = static_cast<int32_t>(i); p != 0; p = nodes[p].parent) ++depth;
+                atomicMax(&s->depth, depth);
+            } else {
+                sum += sah_traversal_cost * a;
+            }
+        }
+        atomicAdd(&s->sah_sum, sum);
+    }
+}
+
+size_t sort_temp_bytes(int64_t n, int key_bytes) {
+    size_t bytes = 0;
+    if (key_bytes == 4) {
+        cub::DoubleBuffer<uint32_t> k(nullptr, nullptr);
+        cub::DoubleBuffer<uint32_t> v(nullptr, nullptr);
+        GROVE_CUDA_CHECK(cub::DeviceRadixSort::SortPairs(nullptr, bytes, k, v, static_cast<int>(n), 0, 30));
+    } else {
+        cub::DoubleBuffer<uint64_t> k(nullptr, nullptr);
+        cub::DoubleBuffer<uint32_t> v(nullptr, nullptr);
+        GROVE_CUDA_CHECK(cub::DeviceRadixSort::SortPairs(nullptr, bytes, k, v, static_cast<int>(n), 0, 63));
+    }
+    size_t scan = 0;
+    GROVE_CUDA_CHECK(cub::DeviceScan::ExclusiveSum(nullptr, scan, static_cast<int32_t*>(nullptr),
+                                                   static_cast<int32_t*>(nullptr), static_cast<int>(n)));
+    return std::max(bytes, scan);
+}
+
+template <class Key>
+BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl& w, DeviceBvh& out,
+                 cudaStream_t st, bool timed) {
+    const int n = static_cast<int>(m.triangle_count);
+    const int max_leaf = cfg.max_leaf_size;
+    const int nb = cfg.block_count;
+    const int block = 256;
+    SmallBlock* small = w.small.as<SmallBlock>();
+    Key* keys0 = w.keys[0].as<Key>();
+    Key* keys1 = w.keys[1].as<Key>();
+    uint32_t* ids0 = w.ids[0].as<uint32_t>();
+    uint32_t* ids1 = w.ids[1].as<uint32_t>();
+    BvhNode* nodes = out.nodes.as<BvhNode>();
+    PackedTri* tris = out.tris.as<PackedTri>();
+    auto mark = [&](int k) {
+        if (timed) GROVE_CUDA_CHECK(cudaEventRecord(w.ev[k], st));
+    };
+    GROVE_CUDA_CHECK(cudaMemsetAsync(small, 0, sizeof(SmallBlock), st));  // before the first event
+
+    mark(0);
+    init_small<<<1, 1, 0, st>>>(small);
+    GROVE_CUDA_CHECK_LAUNCH("init_small");
+    centroid_bounds_kernel<<<grid_for(n, reduce_block, nb ? nb : 1024), reduce_block, 0, st>>>(m, small);
+    GROVE_CUDA_CHECK_LAUNCH("centroid_bounds_kernel");
+    make_frame_kernel<<<1, 1, 0, st>>>(small, MortonTraits<Key>::bits_per_axis);
+    GROVE_CUDA_CHECK_LAUNCH("make_frame_kernel");
+    morton_kernel<Key><<<grid_for(n, block, nb), block, 0, st>>>(m, small, keys0, ids0);
+    GROVE_CUDA_CHECK_LAUNCH("morton_kernel");
+    mark(1);
+
+    // Only the live bits; the result is wherever Current() points after the passes.
+    cub::DoubleBuffer<Key> dk(keys0, keys1);
+    cub::DoubleBuffer<uint32_t> dv(ids0, ids1);
+    size_t temp = w.cub_bytes;
+    GROVE_CUDA_CHECK(cub::DeviceRadixSort::SortPairs(w.cub_temp.data(), temp, dk, dv, n, 0, MortonTraits<Key>::bits, st));
+    const Key* keys = dk.Current();
+    const uint32_t* ids = dv.Current();
+    mark(2);
+
+    int32_t node_count = 0;
+    if (n <= max_leaf) {
+        single_leaf_kernel<<<1, 1, 0, st>>>(m, ids, n, nodes, tris);
+        GROVE_CUDA_CHECK_LAUNCH("single_leaf_kernel");
+        mark(3);
+        mark(4);
+        node_count = 1;
+    } else if (cfg.variant == LbvhVariant::fused_apetrei) {
+        const ApetreiArrays a{w.slot_box.as<Aabb>(), w.slot_ref.as<int32_t>(), w.slot_end.as<int32_t>(),
+                              w.visits.as<int32_t>()};
+        GROVE_CUDA_CHECK(cudaMemsetAsync(a.visits, 0, sizeof(int32_t) * (n - 1), st));
+        mark(3);
+        apetrei_kernel<Key><<<grid_for(n, block, nb), block, 0, st>>>(m, keys, ids, n, max_leaf, a, nodes, tris);
+        GROVE_CUDA_CHECK_LAUNCH("apetrei_kernel");
+        mark(4);
+        node_count = n;
+    } else {
+        const KarrasArrays k{w.child.as<int32_t>(),    w.parent.as<int32_t>(),    w.leaf_parent.as<int32_t>(),
+                             w.first.as<int32_t>(),    w.last.as<int32_t>(),      w.flags.as<int32_t>(),
+                             w.slot_box.as<Aabb>(),    w.visits.as<int32_t>()};
+        karras_kernel<Key><<<grid_for(n - 1, block, nb), block, 0, st>>>(keys, n, max_leaf, k);
+        GROVE_CUDA_CHECK_LAUNCH("karras_kernel");
+        // Kept flags -> compact output indices.
+        size_t scan_bytes = w.cub_bytes;
+        GROVE_CUDA_CHECK(cub::DeviceScan::ExclusiveSum(w.cub_temp.data(), scan_bytes, w.flags.as<int32_t>(),
+                                                       w.out_index.as<int32_t>(), n - 1, st));
+        count_kernel<<<1, 1, 0, st>>>(w.flags.as<int32_t>(), w.out_index.as<int32_t>(), n - 1, small);
+        GROVE_CUDA_CHECK_LAUNCH("count_kernel");
+        KarrasArrays k2 = k;
+        k2.out_index = w.out_index.as<int32_t>();
+        mark(3);
+        if (cfg.variant == LbvhVariant::shared_memory) {
+            const int grid = grid_for(n, shared_block, nb);
+            bottom_up_shared_kernel<<<grid, shared_block, 0, st>>>(m, ids, n, max_leaf, k2, nodes, tris);
+            GROVE_CUDA_CHECK_LAUNCH("bottom_up_shared_kernel");
+        } else {
+            bottom_up_kernel<<<grid_for(n, block, nb), block, 0, st>>>(m, ids, n, max_leaf, k2, nodes, tris);
+            GROVE_CUDA_CHECK_LAUNCH("bottom_up_kernel");
+        }
+        mark(4);
+    }
+
+    BuildStats stats;
+    if (timed) {
+        GROVE_CUDA_CHECK(cudaEventSynchronize(w.ev[4]));
+        float ms[4];
+        for (int k = 0; k < 4; ++k) GROVE_CUDA_CHECK(cudaEventElapsedTime(&ms[k], w.ev[k], w.ev[k + 1]));
+        float total = 0;
+        GROVE_CUDA_CHECK(cudaEventElapsedTime(&total, w.ev[0], w.ev[4]));
+        const bool fused = cfg.variant == LbvhVariant::fused_apetrei && n > max_leaf;
+        stats.stages_ms = {{"morton", ms[0]}, {"sort", ms[1]}};
+        if (fused) {
+            stats.stages_ms.push_back({"fused", ms[2] + ms[3]});
+        } else {
+            stats.stages_ms.push_back({"hierarchy", ms[2]});
+            stats.stages_ms.push_back({"boxes", ms[3]});
+        }
+        stats.total_ms = total;
+    }
+    if (node_count == 0) {
+        GROVE_CUDA_CHECK(cudaMemcpyAsync(w.host_count, &small->node_count, sizeof(int32_t), cudaMemcpyDeviceToHost, st));
+        GROVE_CUDA_CHECK(cudaStreamSynchronize(st));
+        node_count = *w.host_count;
+    }
+    out.node_count = node_count;
+    out.tri_count = n;
+    // Statistics (untimed).
+    stats_kernel<<<grid_for(node_count, 256), 256, 0, st>>>(nodes, node_count, small);
+    GROVE_CUDA_CHECK_LAUNCH("stats_kernel");
+    SmallBlock hs;
+    GROVE_CUDA_CHECK(cudaMemcpyAsync(&hs, small, sizeof(SmallBlock), cudaMemcpyDeviceToHost, st));
+    GROVE_CUDA_CHECK(cudaStreamSynchronize(st));
+    stats.bvh.depth = hs.depth;
+    stats.bvh.inner_nodes = static_cast<int64_t>(hs.inner);
+    stats.bvh.leaves = static_cast<int64_t>(hs.leaves);
+    stats.bvh.leaf_size_histogram.assign(hs.histogram, hs.histogram + max_leaf_size_limit + 1);
+    // Root box area from the root node on the host.
+    BvhNode root;
+    GROVE_CUDA_CHECK(cudaMemcpy(&root, nodes, sizeof(BvhNode), cudaMemcpyDeviceToHost));
+    const double ra = half_area(merge(child_box(root, 0), child_box(root, 1)));
+    stats.bvh.sah_cost = hs.sah_sum / (ra > 0 ? ra : 1.0);
+    out.depth = hs.depth;
+    return stats;
+}
+
+}  // namespace
+
+void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
+    Impl& w = *impl_;
+    const int kb = cfg.morton_bits == 63 ? 8 : 4;
+    if (n <= w.capacity && kb <= w.key_bytes) return;
+    n = std::max<int64_t>(n, 2);
+    for (auto& b : w.keys) b.reserve(kb * n);
+    for (auto& b : w.ids) b.reserve(4 * n);
+    w.child.reserve(8 * n);
+    w.parent.reserve(4 * n);
+    w.leaf_parent.reserve(4 * n);
+    w.first.reserve(4 * n);
+    w.last.reserve(4 * n);
+    w.flags.reserve(4 * n);
+    w.out_index.reserve(4 * n);
+    w.slot_box.reserve(2 * sizeof(Aabb) * n);
+    w.slot_ref.reserve(8 * n);
+    w.slot_end.reserve(8 * n);
+    w.visits.reserve(4 * n);
+    w.cub_bytes = std::max(sort_temp_bytes(n, 4), sort_temp_bytes(n, 8));
+    w.cub_temp.reserve(w.cub_bytes);
+    w.small.reserve(sizeof(SmallBlock));
+    w.capacity = n;
+    w.key_bytes = std::max(w.key_bytes, kb);
+}
+
+BuildStats build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildWorkspace& ws, DeviceBvh& out,
+                      cudaStream_t stream, BuildTiming timing) {
+    validate_config(cfg);
+    if (m.triangle_count <= 0) throw Error("build_lbvh: the mesh has no triangles");
+    if (m.triangle_count >= max_triangles) throw Error("build_lbvh: too many triangles");
+    if (cfg.builder != Builder::lbvh) throw Error("build_lbvh: the device builder is LBVH only (use the CPU for SAH)");
+    ws.reserve(m.triangle_count, cfg);
+    // Output buffers grow here, outside the timed region.
+    const int64_t slots = cfg.variant == LbvhVariant::fused_apetrei ? m.triangle_count : m.triangle_count - 1;
+    out.nodes.reserve(sizeof(BvhNode) * std::max<int64_t>(1, slots));
+    out.tris.reserve(sizeof(PackedTri) * m.triangle_count);
+    return cfg.morton_bits == 63 ? build<uint64_t>(m, cfg, *ws.impl(), out, stream, timing.enabled)
+                                 : build<uint32_t>(m, cfg, *ws.impl(), out, stream, timing.enabled);
+}
+
+}  // namespace grove::cuda

@@ -1,0 +1,142 @@
+#include <gtest/gtest.h>
+
+#include "grove/grove.hpp"
+#include "tests/test_util.hpp"
+
+using namespace grove;
+
+namespace {
+
+Mesh tiny_mesh(int tris, bool same_centroid = false) {
+    Mesh m;
+    for (int i = 0; i < tris; ++i) {
+        const float x = same_centroid ? 0.0f : static_cast<float>(i);
+        const uint32_t b = static_cast<uint32_t>(m.vertices.size());
+        m.vertices.push_back({x, 0, 0});
+        m.vertices.push_back({x + 1, 0, same_centroid ? static_cast<float>(i) * 0.0f : 0.0f});
+        m.vertices.push_back({x, 1, 0});
+        m.indices.insert(m.indices.end(), {b, b + 1, b + 2});
+    }
+    return m;
+}
+
+void build_and_validate(const Mesh& m, BuildConfig cfg) {
+    BuildStats st;
+    const HostBvh b = build_bvh_cpu(m.view(), cfg, &st);
+    SCOPED_TRACE(std::string(to_string(cfg.builder)) + "/" + to_string(cfg.variant) + "/" +
+                 std::to_string(cfg.morton_bits) + "/leaf" + std::to_string(cfg.max_leaf_size) + " n=" +
+                 std::to_string(m.triangle_count()));
+    ASSERT_NO_THROW(validate_bvh(b.view(), m.view()));
+    EXPECT_GE(st.bvh.depth, 2);
+    EXPECT_GT(st.bvh.sah_cost, 0.0);
+    int64_t prims = 0;
+    for (size_t k = 0; k < st.bvh.leaf_size_histogram.size(); ++k) prims += k * st.bvh.leaf_size_histogram[k];
+    EXPECT_EQ(prims, m.triangle_count());
+    for (size_t k = cfg.max_leaf_size + 1; k < st.bvh.leaf_size_histogram.size(); ++k)
+        EXPECT_EQ(st.bvh.leaf_size_histogram[k], 0) << "leaf larger than max_leaf_size";
+}
+
+std::vector<BuildConfig> all_configs() {
+    std::vector<BuildConfig> out;
+    for (int leaf : {1, 4, 15})
+        for (int bits : {30, 63})
+            for (auto v : {LbvhVariant::baseline, LbvhVariant::fused_apetrei}) {
+                BuildConfig c;
+                c.max_leaf_size = leaf;
+                c.morton_bits = bits;
+                c.variant = v;
+                out.push_back(c);
+            }
+    for (int leaf : {1, 4, 8}) {
+        BuildConfig c;
+        c.builder = Builder::sah;
+        c.max_leaf_size = leaf;
+        out.push_back(c);
+    }
+    return out;
+}
+
+}  // namespace
+
+TEST(Build, TinyMeshes) {
+    for (int n : {1, 2, 3, 4, 5, 17})
+        for (const auto& cfg : all_configs()) build_and_validate(tiny_mesh(n), cfg);
+}
+
+TEST(Build, IdenticalCentroids) {
+    for (int n : {2, 3, 16, 100})
+        for (const auto& cfg : all_configs()) build_and_validate(tiny_mesh(n, true), cfg);
+}
+
+TEST(Build, RandomScenes) {
+    for (uint32_t seed : {1u, 2u, 3u}) {
+        for (const Mesh& m : {generate_soup(20000, seed), generate_terrain(20000, seed), generate_hairball(20000, seed)})
+            for (const auto& cfg : all_configs()) build_and_validate(m, cfg);
+    }
+}
+
+TEST(Build, DegenerateTrianglesAreLegal) {
+    Mesh m = generate_soup(1000, 9);
+    for (int t = 0; t < 1000; t += 3) m.indices[3 * t + 1] = m.indices[3 * t];  // zero-area
+    for (const auto& cfg : all_configs()) build_and_validate(m, cfg);
+}
+
+TEST(Build, LbvhVariantsAgreeOnTopology) {
+    // Baseline Karras and fused Apetrei build the same radix tree, only numbered differently.
+    const Mesh m = generate_hairball(5000, 4);
+    BuildConfig a, b;
+    b.variant = LbvhVariant::fused_apetrei;
+    BuildStats sa, sb;
+    const HostBvh ta = build_bvh_cpu(m.view(), a, &sa), tb = build_bvh_cpu(m.view(), b, &sb);
+    EXPECT_EQ(sa.bvh.depth, sb.bvh.depth);
+    EXPECT_EQ(sa.bvh.inner_nodes, sb.bvh.inner_nodes);
+    EXPECT_DOUBLE_EQ(sa.bvh.sah_cost, sb.bvh.sah_cost);
+    for (size_t i = 0; i < ta.tris.size(); ++i) ASSERT_EQ(ta.tris[i].prim, tb.tris[i].prim);
+}
+
+TEST(Build, SahIsBetterThanLbvh) {
+    const Mesh m = generate_terrain(50000, 5);
+    BuildConfig l, s;
+    s.builder = Builder::sah;
+    BuildStats sl, ss;
+    build_bvh_cpu(m.view(), l, &sl);
+    build_bvh_cpu(m.view(), s, &ss);
+    EXPECT_LT(ss.bvh.sah_cost, sl.bvh.sah_cost);
+}
+
+TEST(Build, BadInput) {
+    Mesh empty;
+    EXPECT_THROW(build_bvh_cpu(empty.view()), Error);
+    Mesh nan = tiny_mesh(3);
+    nan.vertices[4].y = NAN;
+    EXPECT_THROW(build_bvh_cpu(nan.view()), Error);
+    Mesh inf = tiny_mesh(3);
+    inf.vertices[0].x = INFINITY;
+    EXPECT_THROW(build_bvh_cpu(inf.view()), Error);
+    Mesh range = tiny_mesh(3);
+    range.indices[5] = 1000;
+    try {
+        build_bvh_cpu(range.view());
+        FAIL() << "no error";
+    } catch (const Error& e) {
+        EXPECT_NE(std::string(e.what()).find("out of range"), std::string::npos) << e.what();
+    }
+    BuildConfig bad;
+    bad.max_leaf_size = 16;
+    EXPECT_THROW(build_bvh_cpu(tiny_mesh(3).view(), bad), Error);
+    bad.max_leaf_size = 4;
+    bad.morton_bits = 32;
+    EXPECT_THROW(build_bvh_cpu(tiny_mesh(3).view(), bad), Error);
+}
+
+TEST(Build, StandardScenes) {
+    const auto dir = test::scenes_dir();
+    if (!dir) GTEST_SKIP() << "no standard scene folder";
+    for (const char* name : {"bunny", "sponza_dabrovic", "sibenik", "conference"}) {
+        const Scene s = load_scene(name);
+        BuildConfig lb, fu, sah;
+        fu.variant = LbvhVariant::fused_apetrei;
+        sah.builder = Builder::sah;
+        for (const auto& cfg : {lb, fu, sah}) build_and_validate(s.mesh, cfg);
+    }
+}

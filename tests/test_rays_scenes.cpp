@@ -1,0 +1,116 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "grove/grove.hpp"
+#include "src/core/raygen.hpp"
+#include "tests/test_util.hpp"
+
+using namespace grove;
+
+TEST(Rays, CameraConvention) {
+    View v;
+    v.eye = {0, 0, 0};
+    v.at = {0, 0, -1};
+    v.up = {0, 1, 0};
+    v.fov_deg = 90;
+    const CameraFrame c = make_camera(v, 4, 2, 0.1f, 100);
+    EXPECT_FLOAT_EQ(c.z.z, 1.0f);
+    EXPECT_FLOAT_EQ(c.x.x, 1.0f);
+    EXPECT_FLOAT_EQ(c.y.y, 1.0f);
+    // Pixel (0, 0) is the top left: direction has x < 0, y > 0.
+    const Ray r = primary_ray(c, 0, 0);
+    // sx = (2 * 0.5 / 4 - 1) * tan(45) * 4/2 = -1.5, sy = (1 - 2 * 0.5 / 2) * 1 = 0.5
+    const float len = std::sqrt(1.5f * 1.5f + 0.25f + 1);
+    EXPECT_NEAR(r.dir.x, -1.5f / len, 1e-6);
+    EXPECT_NEAR(r.dir.y, 0.5f / len, 1e-6);
+    EXPECT_NEAR(r.dir.z, -1.0f / len, 1e-6);
+    EXPECT_FLOAT_EQ(r.tmin, 0.1f);
+    EXPECT_FLOAT_EQ(r.tmax, 100.0f);
+}
+
+TEST(Rays, SinCosTurns) {
+    for (int i = 0; i < 1000; ++i) {
+        const float u = static_cast<float>(i) / 1000.0f;
+        float s, c;
+        sincos_turns(u, s, c);
+        EXPECT_NEAR(s, std::sin(2 * M_PI * u), 2e-7);
+        EXPECT_NEAR(c, std::cos(2 * M_PI * u), 2e-7);
+    }
+}
+
+TEST(Rays, SecondaryRaysAreCosineWeightedAroundTheFacingNormal) {
+    Mesh m;
+    m.vertices = {{-10, 0, -10}, {10, 0, -10}, {0, 0, 10}};
+    m.indices = {0, 1, 2};
+    const std::vector<Ray> prim = {{{0, 5, 0}, 0, {0, -1, 0}, INFINITY}};
+    const std::vector<Hit> hits = {{5.0f, 0, 0.3f, 0.3f}};
+    SecondaryParams p;
+    p.samples = 4096;
+    p.offset = 1e-3f;
+    p.tmax = 2.0f;
+    const auto rays = generate_secondary_rays(m.view(), prim, hits, p);
+    ASSERT_EQ(rays.size(), 4096u);
+    double mean_cos = 0;
+    for (const Ray& r : rays) {
+        EXPECT_NEAR(length(r.dir), 1.0f, 1e-5);
+        EXPECT_GT(r.dir.y, -1e-6);  // the upper hemisphere (normal faces the incoming ray)
+        EXPECT_NEAR(r.org.y, 1e-3f, 1e-6);
+        EXPECT_EQ(r.tmax, 2.0f);
+        mean_cos += r.dir.y;
+    }
+    EXPECT_NEAR(mean_cos / rays.size(), 2.0 / 3.0, 0.02);  // E[cos] of a cosine lobe
+    // Deterministic.
+    const auto again = generate_secondary_rays(m.view(), prim, hits, p);
+    EXPECT_EQ(0, std::memcmp(rays.data(), again.data(), rays.size() * sizeof(Ray)));
+}
+
+TEST(Scenes, GeneratorsAreDeterministicAndSized) {
+    for (const char* spec : {"terrain:10000", "soup:10000:3", "hairball:10000:2"}) {
+        const Mesh a = generate_from_spec(spec), b = generate_from_spec(spec);
+        EXPECT_EQ(a.triangle_count(), 10000) << spec;
+        EXPECT_EQ(a.vertices.size(), b.vertices.size());
+        EXPECT_EQ(0, std::memcmp(a.vertices.data(), b.vertices.data(), a.vertices.size() * sizeof(Vec3)));
+        EXPECT_NO_THROW(validate_mesh(a.view(), spec));
+    }
+    EXPECT_NE(generate_soup(100, 1).vertices[0].x, generate_soup(100, 2).vertices[0].x);
+    EXPECT_THROW(generate_from_spec("terrain:abc"), Error);
+    EXPECT_THROW(generate_from_spec("soup:0"), Error);
+    EXPECT_THROW(generate_from_spec("soup:10:x"), Error);
+}
+
+TEST(Scenes, DefaultSceneHasViewsThatSeeIt) {
+    const Scene s = load_scene("terrain:20000");
+    ASSERT_EQ(s.views.size(), 4u);
+    const Accel a(s.mesh);
+    for (size_t v = 0; v < s.views.size(); ++v) {
+        const auto rays = generate_primary_rays(make_camera(s.views[v], 64, 48, s.near_t, s.far_t));
+        const auto hits = a.trace(rays, false);
+        int64_t n = 0;
+        for (const Hit& h : hits) n += h.prim >= 0;
+        EXPECT_GT(n, static_cast<int64_t>(rays.size()) / 5) << "view " << v;
+    }
+}
+
+TEST(Scenes, UnknownSceneIsAnError) {
+    EXPECT_THROW(load_scene("no_such_scene_or_file"), Error);
+    EXPECT_THROW(load_scene("/nonexistent/file.ply"), Error);
+}
+
+TEST(Scenes, StandardHitFractions) {
+    if (!test::scenes_dir()) GTEST_SKIP() << "no standard scene folder";
+    // Full 1024x768 primary rays against the hit fractions Embree measured (views.json).
+    for (const char* name : {"bunny", "sibenik", "conference"}) {
+        const Scene s = load_scene(name);
+        const Accel a(s.mesh);
+        for (const View& v : s.views) {
+            const auto rays = generate_primary_rays(make_camera(v, s.width, s.height, s.near_t, s.far_t));
+            const auto hits = a.trace(rays, false);
+            int64_t n = 0;
+            for (const Hit& h : hits) n += h.prim >= 0;
+            const double f = static_cast<double>(n) / rays.size();
+            EXPECT_NEAR(f, v.hit_fraction, 0.002) << name << "/" << v.name;
+        }
+    }
+}

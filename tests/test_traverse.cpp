@@ -1,0 +1,141 @@
+#include <gtest/gtest.h>
+
+#include "grove/grove.hpp"
+#include "tests/test_util.hpp"
+
+using namespace grove;
+
+namespace {
+
+void check_against_brute_force(const Mesh& m, const BuildConfig& cfg, int64_t nrays, uint32_t seed) {
+    const HostBvh bvh = build_bvh_cpu(m.view(), cfg);
+    const std::vector<Ray> rays = test::random_rays(m, nrays, seed);
+    std::vector<Hit> ref(nrays), ref_any(nrays);
+    trace_brute_force(m.view(), rays.data(), ref.data(), nrays, false);
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless}) {
+        SCOPED_TRACE(std::string(to_string(k)) + " on " + m.name + " " + to_string(cfg.builder));
+        std::vector<Hit> got(nrays), any(nrays);
+        trace_cpu(bvh.view(), rays.data(), got.data(), nrays, false, k);
+        EXPECT_TRUE(test::same_closest(m, rays, ref, got));
+        trace_cpu(bvh.view(), rays.data(), any.data(), nrays, true, k);
+        EXPECT_TRUE(test::same_occlusion(ref, any));
+    }
+    // The brute-force any-hit agrees with its own closest hit.
+    trace_brute_force(m.view(), rays.data(), ref_any.data(), nrays, true);
+    EXPECT_TRUE(test::same_occlusion(ref, ref_any));
+    int64_t hits = 0;
+    for (const Hit& h : ref) hits += h.prim >= 0;
+    EXPECT_GT(hits, nrays / 10) << "too few hits for a meaningful test";
+}
+
+}  // namespace
+
+TEST(Traverse, RandomScenesAgainstBruteForce) {
+    for (uint32_t seed : {11u, 12u, 13u}) {
+        const Mesh scenes[] = {generate_soup(3000, seed), generate_terrain(4000, seed), generate_hairball(3000, seed)};
+        for (const Mesh& m : scenes) {
+            BuildConfig lbvh, fused, sah;
+            fused.variant = LbvhVariant::fused_apetrei;
+            fused.max_leaf_size = 1;
+            sah.builder = Builder::sah;
+            check_against_brute_force(m, lbvh, 12000, seed);
+            check_against_brute_force(m, fused, 4000, seed + 100);
+            check_against_brute_force(m, sah, 4000, seed + 200);
+        }
+    }
+}
+
+TEST(Traverse, SingleTriangleAndDegenerates) {
+    Mesh m;
+    m.vertices = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}, {5, 5, 5}, {6, 6, 6}};
+    m.indices = {0, 1, 2, 3, 4, 3};  // the second triangle has zero area and is never hit
+    const HostBvh bvh = build_bvh_cpu(m.view());
+    std::vector<Ray> rays = {
+        {{0.25f, 0.25f, -1}, 0, {0, 0, 1}, INFINITY},  // hits the first
+        {{2, 2, -1}, 0, {0, 0, 1}, INFINITY},          // misses
+        {{5.5f, 5.5f, 0}, 0, {0, 0, 1}, INFINITY},     // through the degenerate one
+        {{0.25f, 0.25f, -1}, 0, {0, 0, 1}, 0.5f},      // too short
+        {{0.25f, 0.25f, -1}, 2, {0, 0, 1}, 5},         // starts past it
+    };
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless}) {
+        std::vector<Hit> h(rays.size());
+        trace_cpu(bvh.view(), rays.data(), h.data(), static_cast<int64_t>(rays.size()), false, k);
+        EXPECT_EQ(h[0].prim, 0);
+        EXPECT_FLOAT_EQ(h[0].t, 1.0f);
+        EXPECT_FLOAT_EQ(h[0].u, 0.25f);
+        EXPECT_FLOAT_EQ(h[0].v, 0.25f);
+        EXPECT_EQ(h[1].prim, -1);
+        EXPECT_EQ(h[2].prim, -1);
+        EXPECT_EQ(h[3].prim, -1);
+        EXPECT_EQ(h[4].prim, -1);
+    }
+}
+
+TEST(Traverse, WatertightSharedEdge) {
+    // Two triangles sharing the diagonal of a unit square: rays along the diagonal hit one.
+    Mesh m;
+    m.vertices = {{0, 0, 0}, {1, 0, 0}, {1, 1, 0}, {0, 1, 0}};
+    m.indices = {0, 1, 2, 0, 2, 3};
+    const HostBvh bvh = build_bvh_cpu(m.view());
+    std::vector<Ray> rays;
+    for (int i = 0; i <= 64; ++i) {
+        const float s = static_cast<float>(i) / 64.0f;
+        rays.push_back({{s, s, 1}, 0, {0, 0, -1}, INFINITY});
+        rays.push_back({{s, s, 1}, 0, {0.001f, -0.002f, -1}, INFINITY});
+    }
+    std::vector<Hit> h(rays.size());
+    trace_cpu(bvh.view(), rays.data(), h.data(), static_cast<int64_t>(rays.size()), false);
+    for (size_t i = 0; i < rays.size(); ++i) {
+        const bool inside = rays[i].org.x + rays[i].dir.x > 0.0f && rays[i].org.x + rays[i].dir.x < 1.0f &&
+                            rays[i].org.y + rays[i].dir.y > 0.0f && rays[i].org.y + rays[i].dir.y < 1.0f;
+        if (inside) {
+            EXPECT_GE(h[i].prim, 0) << "ray " << i << " fell through the shared edge";
+        }
+    }
+}
+
+TEST(Traverse, StandardSceneKernelsAgree) {
+    if (!test::scenes_dir()) GTEST_SKIP() << "no standard scene folder";
+    for (const char* name : {"conference", "sibenik"}) {
+        const Scene s = load_scene(name);
+        BuildConfig lb, sah;
+        sah.builder = Builder::sah;
+        const HostBvh b_l = build_bvh_cpu(s.mesh.view(), lb), b_s = build_bvh_cpu(s.mesh.view(), sah);
+        for (int v = 0; v < 2; ++v) {
+            const CameraFrame cam = make_camera(s.views[v], 128, 96, s.near_t, s.far_t);
+            const std::vector<Ray> primary = generate_primary_rays(cam);
+            std::vector<Hit> ref(primary.size());
+            trace_cpu(b_l.view(), primary.data(), ref.data(), static_cast<int64_t>(ref.size()), false);
+            for (RayType type : {RayType::primary, RayType::ao, RayType::diffuse}) {
+                std::vector<Ray> rays = primary;
+                if (type != RayType::primary) {
+                    SecondaryParams p = secondary_params(s, type, static_cast<uint32_t>(v));
+                    p.samples = 4;
+                    rays = generate_secondary_rays(s.mesh.view(), primary, ref, p);
+                }
+                const int64_t n = static_cast<int64_t>(rays.size());
+                std::vector<Hit> closest(n);
+                trace_cpu(b_l.view(), rays.data(), closest.data(), n, false, CpuKernel::stack);
+                for (const HostBvh* b : {&b_l, &b_s})
+                    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless}) {
+                        SCOPED_TRACE(std::string(name) + " view " + std::to_string(v) + " " + to_string(type) + " " +
+                                     to_string(k) + (b == &b_s ? " sah" : " lbvh"));
+                        std::vector<Hit> got(n), any(n);
+                        trace_cpu(b->view(), rays.data(), got.data(), n, false, k);
+                        EXPECT_TRUE(test::same_closest(s.mesh, rays, closest, got));
+                        trace_cpu(b->view(), rays.data(), any.data(), n, true, k);
+                        EXPECT_TRUE(test::same_occlusion(closest, any));
+                    }
+            }
+        }
+    }
+}
+
+TEST(Traverse, BadRays) {
+    std::vector<Ray> rays = {{{0, 0, 0}, 0, {0, 0, 0}, 1}};
+    EXPECT_THROW(validate_rays(rays.data(), 1), Error);
+    rays[0] = {{NAN, 0, 0}, 0, {0, 0, 1}, 1};
+    EXPECT_THROW(validate_rays(rays.data(), 1), Error);
+    rays[0] = {{0, 0, 0}, NAN, {0, 0, 1}, 1};
+    EXPECT_THROW(validate_rays(rays.data(), 1), Error);
+}

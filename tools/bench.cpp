@@ -1,0 +1,293 @@
+// `grove bench`: the protocol, the CPU runs, the table and the results JSON.
+#include "tools/bench.hpp"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <fstream>
+#include <thread>
+
+#include <fmt/core.h>
+
+#include "grove/grove.hpp"
+#include "tools/bench_backend.hpp"
+
+namespace grove::bench {
+
+Summary summarize(std::vector<double> v) {
+    Summary s;
+    s.samples = v;
+    s.n = static_cast<int>(v.size());
+    if (v.empty()) return s;
+    std::sort(v.begin(), v.end());
+    const int n = s.n;
+    s.median = n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+    const double half = 1.96 * std::sqrt(static_cast<double>(n));
+    const int lo = static_cast<int>(std::floor((n - half) / 2.0));       // 1-based rank
+    const int hi = static_cast<int>(std::ceil(1.0 + (n + half) / 2.0));  // 1-based rank
+    if (lo >= 1 && hi <= n) {
+        s.ci_low = v[lo - 1];
+        s.ci_high = v[hi - 1];
+    } else {
+        // n < 6: the ranks fall outside the sample, so report the range and say so.
+        s.ci_low = v.front();
+        s.ci_high = v.back();
+        s.ci_exact = false;
+    }
+    return s;
+}
+
+nlohmann::json to_json(const Summary& s) {
+    return {{"median", s.median}, {"ci_low", s.ci_low}, {"ci_high", s.ci_high},
+            {"n", s.n},           {"ci_exact", s.ci_exact}, {"samples", s.samples}};
+}
+
+namespace {
+
+std::string run_command(const std::string& cmd) {
+    std::string out;
+    if (FILE* p = popen(cmd.c_str(), "r")) {
+        char buf[256];
+        while (fgets(buf, sizeof buf, p)) out += buf;
+        pclose(p);
+    }
+    while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
+    return out;
+}
+
+std::string utc_now() {
+    const std::time_t t = std::time(nullptr);
+    char buf[64];
+    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+    return buf;
+}
+
+std::string cpu_model() {
+    std::ifstream f("/proc/cpuinfo");
+    std::string line;
+    while (std::getline(f, line))
+        if (line.rfind("model name", 0) == 0) return line.substr(line.find(':') + 2);
+    return "unknown CPU";
+}
+
+uint64_t hit_checksum(const std::vector<Hit>& hits) {
+    uint64_t h = 1469598103934665603ull;
+    for (const Hit& x : hits) {
+        h ^= static_cast<uint32_t>(x.prim);
+        h *= 1099511628211ull;
+    }
+    return h;
+}
+
+// The CPU backend with the host timer (rays and BVH in host memory).
+class CpuBackend final : public Backend {
+public:
+    std::string name() const override { return "cpu"; }
+    nlohmann::json device_meta() const override {
+        return {{"name", cpu_model()}, {"kind", "cpu"}, {"threads", std::thread::hardware_concurrency()}};
+    }
+    BuildResult build(const Scene& s, const BuildConfig& cfg) override {
+        mesh_ = s.mesh.view();
+        BuildStats st;
+        bvh_ = build_bvh_cpu(mesh_, cfg, &st);
+        return {st.stages_ms, st.total_ms, st.bvh};
+    }
+    std::vector<std::string> kernels() const override { return kernel_names(Device::cpu); }
+    void prepare_rays(const Scene& s, const CameraFrame& cam, RayType type, uint32_t view_index, int samples) override {
+        primary_ = generate_primary_rays(cam);
+        std::vector<Hit> hits(primary_.size());
+        trace_cpu(bvh_.view(), primary_.data(), hits.data(), static_cast<int64_t>(hits.size()), false);
+        if (type == RayType::primary) {
+            rays_ = primary_;
+        } else {
+            SecondaryParams p = secondary_params(s, type, view_index);
+            p.samples = samples;
+            rays_ = generate_secondary_rays(mesh_, primary_, hits, p);
+        }
+        hits_.assign(rays_.size(), Hit{});
+    }
+    int64_t ray_count() const override { return static_cast<int64_t>(rays_.size()); }
+    double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
+        const auto t0 = std::chrono::steady_clock::now();
+        trace_cpu(bvh_.view(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit,
+                  parse_cpu_kernel(kernel));
+        return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    }
+    std::vector<Hit> hits() const override { return hits_; }
+
+private:
+    MeshView mesh_;
+    HostBvh bvh_;
+    std::vector<Ray> primary_, rays_;
+    std::vector<Hit> hits_;
+};
+
+void progress(const std::string& msg) { fmt::print(stderr, "[bench] {}\n", msg); }
+
+}  // namespace
+
+nlohmann::json run(const Options& opt_in) {
+    Options opt = opt_in;
+    const Device dev = parse_device(opt.device);
+    std::unique_ptr<Backend> be = dev == Device::cuda ? make_cuda_backend() : std::make_unique<CpuBackend>();
+    const bool gpu = dev == Device::cuda;
+    if (opt.warmup < 0) opt.warmup = gpu ? 2 : 1;
+    if (opt.repeat < 0) opt.repeat = gpu ? 50 : 5;
+    if (opt.repeat < 1) throw Error("--repeat must be at least 1");
+    if (opt.scenes.empty()) opt.scenes = {default_scene_spec()};
+    if (opt.kernels.size() == 1 && opt.kernels[0] == "all") opt.kernels = be->kernels();
+    if (opt.kernels.empty()) opt.kernels = {be->kernels().front()};
+
+    nlohmann::json out;
+    out["schema"] = "grove-results";
+    out["schema_version"] = 1;
+    out["meta"] = {{"tool", "grove"},
+                   {"tool_version", version()},
+                   {"commit", run_command("git -C '" GROVE_SOURCE_DIR "' rev-parse HEAD 2>/dev/null")},
+                   {"dirty", !run_command("git -C '" GROVE_SOURCE_DIR "' status --porcelain -uno 2>/dev/null").empty()},
+                   {"date", utc_now()},
+                   {"host", run_command("hostname")},
+                   {"backend", be->name()},
+                   {"device", be->device_meta()},
+                   {"protocol", {{"warmup", opt.warmup}, {"repeat", opt.repeat}, {"statistic", "median, 95% CI by order statistics (Le Boudec)"}}}};
+    out["build"] = nlohmann::json::array();
+    out["trace"] = nlohmann::json::array();
+
+    for (const std::string& spec : opt.scenes) {
+        progress("loading " + spec);
+        const Scene s = load_scene(spec);
+        const int64_t tris = s.mesh.triangle_count();
+        // Builds: every builder x variant x key width (x block count on the GPU).
+        std::vector<int> blocks = opt.block_counts.empty() ? std::vector<int>{0} : opt.block_counts;
+        if (!opt.trace_only)
+            for (const auto& b : opt.builders)
+                for (const auto& v : opt.variants)
+                    for (int bits : opt.key_bits)
+                        for (int nb : blocks) {
+                            BuildConfig cfg;
+                            cfg.builder = parse_builder(b);
+                            cfg.variant = parse_variant(v);
+                            cfg.morton_bits = bits;
+                            cfg.max_leaf_size = opt.leaf_size;
+                            cfg.block_count = nb;
+                            if (cfg.builder == Builder::sah && (v != opt.variants.front() || bits != opt.key_bits.front() || nb != blocks.front()))
+                                continue;
+                            if (cfg.builder == Builder::sah && gpu) continue;  // SAH is a CPU builder
+                            progress(fmt::format("{}: build {} {} {}-bit blocks={} ({}+{} runs)", s.name, b, v, bits, nb,
+                                                 opt.warmup, opt.repeat));
+                            std::vector<std::vector<double>> stage_samples;
+                            std::vector<std::string> stage_names;
+                            std::vector<double> totals;
+                            BvhStats bs;
+                            for (int r = 0; r < opt.warmup + opt.repeat; ++r) {
+                                const BuildResult br = be->build(s, cfg);
+                                if (r < opt.warmup) continue;
+                                if (stage_names.empty())
+                                    for (const auto& st : br.stages_ms) stage_names.push_back(st.first);
+                                stage_samples.resize(stage_names.size());
+                                for (size_t k = 0; k < br.stages_ms.size(); ++k) stage_samples[k].push_back(br.stages_ms[k].second);
+                                totals.push_back(br.total_ms);
+                                bs = br.bvh;
+                            }
+                            nlohmann::json stages = nlohmann::json::object();
+                            for (size_t k = 0; k < stage_names.size(); ++k) stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
+                            const Summary tot = summarize(totals);
+                            out["build"].push_back({{"scene", s.name}, {"triangles", tris}, {"builder", b},
+                                                    {"variant", cfg.builder == Builder::sah ? "" : v},
+                                                    {"key_bits", bits}, {"block_count", nb}, {"leaf_size", opt.leaf_size},
+                                                    {"stages_ms", stages}, {"total_ms", to_json(tot)},
+                                                    {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
+                                                    {"sah_cost", bs.sah_cost}, {"depth", bs.depth}});
+                        }
+        if (opt.build_only) continue;
+
+        // Traversal: the first builder's tree; all views summed per measurement.
+        BuildConfig cfg;
+        cfg.builder = parse_builder(opt.builders.front());
+        if (gpu && cfg.builder == Builder::sah) cfg.builder = Builder::lbvh;
+        cfg.max_leaf_size = opt.leaf_size;
+        be->build(s, cfg);
+        const int w = opt.width ? opt.width : (gpu ? s.width : 256);
+        const int h = opt.height ? opt.height : (gpu ? s.height : 192);
+        const int nviews = opt.max_views > 0 ? std::min<int>(opt.max_views, static_cast<int>(s.views.size()))
+                                             : static_cast<int>(s.views.size());
+        std::vector<std::string> view_names;
+        for (int v = 0; v < nviews; ++v) view_names.push_back(s.views[v].name);
+        for (const auto& rt : opt.ray_types) {
+            const RayType type = parse_ray_type(rt);
+            const bool any_hit = type == RayType::ao;
+            for (const auto& kernel : opt.kernels)
+                for (const auto& mode : opt.modes) {
+                    if (mode != "same" && mode != "fresh") throw Error("unknown mode '" + mode + "' (same or fresh)");
+                    progress(fmt::format("{}: trace {} {} {} ({} views, {}x{})", s.name, rt, kernel, mode, nviews, w, h));
+                    std::vector<double> total_ms(opt.repeat, 0.0);
+                    int64_t rays = 0, hit = 0;
+                    uint64_t checksum = 1469598103934665603ull;
+                    for (int v = 0; v < nviews; ++v) {
+                        const CameraFrame cam = make_camera(s.views[v], w, h, s.near_t, s.far_t);
+                        be->prepare_rays(s, cam, type, static_cast<uint32_t>(v), opt.samples);
+                        for (int r = 0; r < opt.warmup; ++r) be->trace_ms(kernel, any_hit, mode == "fresh");
+                        for (int r = 0; r < opt.repeat; ++r) total_ms[r] += be->trace_ms(kernel, any_hit, mode == "fresh");
+                        const std::vector<Hit> hv = be->hits();
+                        rays += static_cast<int64_t>(hv.size());
+                        for (const Hit& x : hv) hit += x.prim >= 0 ? 1 : 0;
+                        checksum = checksum * 31 + hit_checksum(hv);
+                    }
+                    std::vector<double> mrays;
+                    for (double ms : total_ms) mrays.push_back(ms > 0 ? rays / ms / 1e3 : 0.0);
+                    out["trace"].push_back({{"scene", s.name}, {"views", view_names}, {"kernel", kernel},
+                                            {"ray_type", rt}, {"mode", mode}, {"rays", rays},
+                                            {"width", w}, {"height", h}, {"samples", opt.samples},
+                                            {"builder", to_string(cfg.builder)},
+                                            {"launch", be->launch_meta(kernel)},
+                                            {"ms", to_json(summarize(total_ms))},
+                                            {"mrays_per_s", to_json(summarize(mrays))},
+                                            {"hit_fraction", rays ? static_cast<double>(hit) / rays : 0.0},
+                                            {"checksum", fmt::format("{:016x}", checksum)}});
+                }
+        }
+    }
+    if (!opt.json_path.empty()) {
+        std::ofstream f(opt.json_path);
+        if (!f) throw Error(opt.json_path + ": cannot open for writing");
+        f << out.dump(1) << "\n";
+        progress("wrote " + opt.json_path);
+    }
+    return out;
+}
+
+void print_table(const nlohmann::json& r) {
+    const auto& d = r["meta"]["device"];
+    fmt::print("grove bench on {} ({})\n", d.value("name", "?"), r["meta"].value("backend", "?"));
+    if (!r["build"].empty()) {
+        fmt::print("\n{:<22} {:>10} {:<8} {:<8} {:>4} {:>6} {:>10} {:>10} {:>9}   stages (median ms)\n", "scene", "tris",
+                   "builder", "variant", "bits", "blocks", "total ms", "Mtri/s", "SAH");
+        for (const auto& b : r["build"]) {
+            std::string stages;
+            for (const auto& [k, v] : b["stages_ms"].items()) stages += fmt::format(" {}={:.3f}", k, v["median"].get<double>());
+            fmt::print("{:<22} {:>10} {:<8} {:<8} {:>4} {:>6} {:>10.3f} {:>10.1f} {:>9.2f}  {}\n",
+                       b["scene"].get<std::string>(), b["triangles"].get<int64_t>(), b["builder"].get<std::string>(),
+                       b["variant"].get<std::string>(), b["key_bits"].get<int>(), b["block_count"].get<int>(),
+                       b["total_ms"]["median"].get<double>(), b["mtris_per_s"].get<double>(),
+                       b["sah_cost"].get<double>(), stages);
+        }
+    }
+    if (!r["trace"].empty()) {
+        fmt::print("\n{:<22} {:<8} {:<22} {:<6} {:>11} {:>10} {:>21} {:>6}\n", "scene", "rays", "kernel", "mode", "count",
+                   "Mrays/s", "95% CI", "hit");
+        for (const auto& t : r["trace"]) {
+            const auto& m = t["mrays_per_s"];
+            fmt::print("{:<22} {:<8} {:<22} {:<6} {:>11} {:>10.1f} {:>21} {:>6.3f}\n", t["scene"].get<std::string>(),
+                       t["ray_type"].get<std::string>(), t["kernel"].get<std::string>(), t["mode"].get<std::string>(),
+                       t["rays"].get<int64_t>(), m["median"].get<double>(),
+                       fmt::format("[{:.1f}, {:.1f}]", m["ci_low"].get<double>(), m["ci_high"].get<double>()),
+                       t["hit_fraction"].get<double>());
+        }
+    }
+}
+
+}  // namespace grove::bench

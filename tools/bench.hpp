@@ -1,0 +1,46 @@
+// `grove bench`: build and trace timings with the study protocol (warm-ups, repeated runs,
+// median with a distribution-free 95% CI), printed as a table and written as JSON.
+#pragma once
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace grove::bench {
+
+struct Options {
+    std::vector<std::string> scenes;
+    std::string device = "auto";
+    std::vector<std::string> builders{"lbvh"};
+    std::vector<std::string> variants{"baseline"};
+    std::vector<int> key_bits{30};
+    std::vector<std::string> kernels;    // empty: the device's default kernel
+    std::vector<std::string> ray_types{"primary", "ao", "diffuse"};
+    std::vector<std::string> modes{"same"};  // same (re-trace one batch) | fresh (L2 flushed)
+    std::vector<int> block_counts;       // build strong-scaling sweep (GPU)
+    int width = 0, height = 0;           // 0: the scene's (1024x768); the CPU default is smaller
+    int samples = 32;
+    int warmup = -1, repeat = -1;        // -1: 2/50 on the GPU, 1/5 on the CPU
+    int max_views = 0;                   // 0: all views
+    int leaf_size = 4;
+    bool build_only = false;
+    bool trace_only = false;
+    std::string json_path;
+};
+
+struct Summary {
+    double median = 0, ci_low = 0, ci_high = 0;
+    int n = 0;
+    bool ci_exact = true;  // false when n is too small for the order-statistic CI (then min..max)
+    std::vector<double> samples;
+};
+
+// Le Boudec's distribution-free CI of the median: 1-based ranks
+// floor((n - 1.96 sqrt(n)) / 2) and ceil(1 + (n + 1.96 sqrt(n)) / 2).
+Summary summarize(std::vector<double> samples);
+nlohmann::json to_json(const Summary& s);
+
+nlohmann::json run(const Options& opt);
+void print_table(const nlohmann::json& results);
+
+}  // namespace grove::bench

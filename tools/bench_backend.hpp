@@ -1,0 +1,37 @@
+// What `grove bench` needs of a backend: build with timings, prepare a ray batch, time a trace.
+#pragma once
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "grove/grove.hpp"
+
+namespace grove::bench {
+
+struct BuildResult {
+    std::vector<std::pair<std::string, double>> stages_ms;
+    double total_ms = 0;
+    BvhStats bvh;
+};
+
+class Backend {
+public:
+    virtual ~Backend() = default;
+    virtual std::string name() const = 0;
+    virtual nlohmann::json device_meta() const = 0;
+    virtual BuildResult build(const Scene& s, const BuildConfig& cfg) = 0;  // keeps the tree for tracing
+    virtual std::vector<std::string> kernels() const = 0;
+    virtual void prepare_rays(const Scene& s, const CameraFrame& cam, RayType type, uint32_t view, int samples) = 0;
+    virtual int64_t ray_count() const = 0;
+    // The trace alone; `fresh` flushes the L2 first (outside the timed region).
+    virtual double trace_ms(const std::string& kernel, bool any_hit, bool fresh) = 0;
+    virtual std::vector<Hit> hits() const = 0;
+    virtual nlohmann::json launch_meta(const std::string& /*kernel*/) const { return nlohmann::json::object(); }
+};
+
+std::unique_ptr<Backend> make_cuda_backend();  // throws without CUDA
+
+}  // namespace grove::bench

@@ -1,0 +1,190 @@
+// The grove command line: info, build, render, trace, bench.
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+
+#include <CLI/CLI.hpp>
+#include <fmt/core.h>
+
+#include "grove/grove.hpp"
+#include "grove/io.hpp"
+#include "tools/bench.hpp"
+
+using namespace grove;
+
+namespace {
+
+BuildConfig make_config(const std::string& builder, const std::string& variant, int bits, int leaf) {
+    BuildConfig c;
+    c.builder = parse_builder(builder);
+    c.variant = parse_variant(variant);
+    c.morton_bits = bits;
+    c.max_leaf_size = leaf;
+    validate_config(c);
+    return c;
+}
+
+void progress(const std::string& msg) { fmt::print(stderr, "[grove] {}\n", msg); }
+
+int cmd_info(const std::string& spec) {
+    progress("loading " + (spec.empty() ? default_scene_spec() : spec));
+    const Scene s = load_scene(spec);
+    fmt::print("scene      {}\n", s.name);
+    fmt::print("triangles  {}\nvertices   {}\n", s.mesh.triangle_count(), s.mesh.vertex_count());
+    fmt::print("bounds     ({:.6g}, {:.6g}, {:.6g}) - ({:.6g}, {:.6g}, {:.6g})\n", s.bounds.lo.x, s.bounds.lo.y,
+               s.bounds.lo.z, s.bounds.hi.x, s.bounds.hi.y, s.bounds.hi.z);
+    fmt::print("diagonal   {:.6g}\nnear/far   {:.6g} / {:.6g}\nao_radius  {:.6g}\n", s.diagonal, s.near_t, s.far_t,
+               s.ao_radius);
+    for (size_t i = 0; i < s.views.size(); ++i)
+        fmt::print("view {}     {} eye ({:.4g}, {:.4g}, {:.4g}) fov {}\n", i, s.views[i].name, s.views[i].eye.x,
+                   s.views[i].eye.y, s.views[i].eye.z, s.views[i].fov_deg);
+    return 0;
+}
+
+void print_build(const Accel& a, int64_t tris) {
+    const BuildStats& st = a.stats();
+    fmt::print("device       {}\n", to_string(a.device()));
+    for (const auto& [name, ms] : st.stages_ms) fmt::print("  {:<12} {:10.3f} ms\n", name, ms);
+    fmt::print("  {:<12} {:10.3f} ms  ({:.1f} Mtri/s)\n", "total", st.total_ms,
+               st.total_ms > 0 ? tris / st.total_ms / 1e3 : 0.0);
+    fmt::print("sah_cost     {:.3f}  (Ct = {}, Ci = {})\n", st.bvh.sah_cost, sah_traversal_cost, sah_intersection_cost);
+    fmt::print("depth        {}\ninner nodes  {}\nleaves       {}\nleaf sizes  ", st.bvh.depth, st.bvh.inner_nodes,
+               st.bvh.leaves);
+    for (size_t k = 1; k < st.bvh.leaf_size_histogram.size(); ++k)
+        if (st.bvh.leaf_size_histogram[k]) fmt::print(" {}:{}", k, st.bvh.leaf_size_histogram[k]);
+    fmt::print("\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"grove: GPU BVH construction and ray traversal"};
+    app.require_subcommand(1);
+    app.set_version_flag("--version", version());
+
+    std::string scene, builder = "lbvh", variant = "baseline", device = "auto", kernel, out = "grove.png";
+    std::string rays_path, hits_path, mode = "ao";
+    int bits = 30, leaf = 4, view = 0, width = 0, height = 0, spp = 32;
+    bool any_hit = false, validate = false;
+
+    auto* info = app.add_subcommand("info", "Print a scene's counts, bounds and views");
+    info->add_option("scene", scene, "file, standard scene name or generator spec (default: embedded scene)");
+
+    auto add_build_opts = [&](CLI::App* c) {
+        c->add_option("--builder", builder, "lbvh or sah")->check(CLI::IsMember({"lbvh", "sah"}));
+        c->add_option("--variant", variant, "LBVH variant: baseline, shared or fused")
+            ->check(CLI::IsMember({"baseline", "shared", "fused"}));
+        c->add_option("--bits", bits, "Morton key bits: 30 or 63")->check(CLI::IsMember({30, 63}));
+        c->add_option("--leaf-size", leaf, "maximum triangles per leaf")->check(CLI::Range(1, max_leaf_size_limit));
+        c->add_option("--device", device, "cpu, cuda or auto")->check(CLI::IsMember({"cpu", "cuda", "gpu", "auto"}));
+    };
+    auto* build = app.add_subcommand("build", "Build a BVH and print statistics and timings");
+    build->add_option("scene", scene, "scene");
+    add_build_opts(build);
+    build->add_flag("--validate", validate, "run the structural validator");
+
+    auto* rnd = app.add_subcommand("render", "Render a view to PNG (primary shading or ambient occlusion)");
+    rnd->add_option("scene", scene, "scene");
+    rnd->add_option("--view", view, "view index")->check(CLI::NonNegativeNumber);
+    rnd->add_option("--mode", mode, "primary or ao")->check(CLI::IsMember({"primary", "ao"}));
+    rnd->add_option("-o,--output", out, "PNG path");
+    rnd->add_option("--width", width, "image width (default: the scene's)")->check(CLI::PositiveNumber);
+    rnd->add_option("--height", height, "image height")->check(CLI::PositiveNumber);
+    rnd->add_option("--spp", spp, "AO rays per pixel")->check(CLI::Range(1, 4096));
+    rnd->add_option("--kernel", kernel, "traversal kernel");
+    add_build_opts(rnd);
+
+    auto* trc = app.add_subcommand("trace", "Trace RAYS.bin, write HITS.bin");
+    trc->add_option("scene", scene, "scene");
+    trc->add_option("--rays", rays_path, "input rays (8 float32 per ray)")->required();
+    trc->add_option("--hits", hits_path, "output hits (t, prim, u, v)")->required();
+    trc->add_flag("--any-hit", any_hit, "any hit instead of closest hit");
+    trc->add_option("--kernel", kernel, "traversal kernel");
+    add_build_opts(trc);
+
+    bench::Options bo;
+    auto* bch = app.add_subcommand("bench", "Benchmark builds and traversal (table + JSON)");
+    bch->add_option("scenes", bo.scenes, "scenes (default: the embedded scene)");
+    bch->add_option("--device", bo.device, "cpu, cuda or auto");
+    bch->add_option("--builder", bo.builders, "builders")->delimiter(',');
+    bch->add_option("--variant", bo.variants, "LBVH variants")->delimiter(',');
+    bch->add_option("--bits", bo.key_bits, "Morton key bits")->delimiter(',');
+    bch->add_option("--kernel", bo.kernels, "kernels (default: the device's default; 'all' for every one)")
+        ->delimiter(',');
+    bch->add_option("--rays", bo.ray_types, "ray types: primary, ao, diffuse")->delimiter(',');
+    bch->add_option("--mode", bo.modes, "same (re-trace one batch) or fresh (L2 flushed)")->delimiter(',');
+    bch->add_option("--blocks", bo.block_counts, "block counts for the build scaling sweep")->delimiter(',');
+    bch->add_option("--width", bo.width, "image width");
+    bch->add_option("--height", bo.height, "image height");
+    bch->add_option("--spp", bo.samples, "secondary rays per primary hit");
+    bch->add_option("--warmup", bo.warmup, "warm-up runs");
+    bch->add_option("--repeat", bo.repeat, "measured runs");
+    bch->add_option("--views", bo.max_views, "use only the first N views (0: all)");
+    bch->add_option("--leaf-size", bo.leaf_size, "maximum triangles per leaf");
+    bch->add_flag("--build-only", bo.build_only, "only build timings");
+    bch->add_flag("--trace-only", bo.trace_only, "only trace timings");
+    bch->add_option("--json", bo.json_path, "write the results file here");
+
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        const int rc = app.exit(e);
+        return rc == 0 ? 0 : 2;
+    }
+
+    try {
+        if (*info) return cmd_info(scene);
+        const Device dev = parse_device(device);
+        if (*build) {
+            progress("loading " + (scene.empty() ? default_scene_spec() : scene));
+            const Scene s = load_scene(scene);
+            progress(fmt::format("building {} ({} triangles) on {}", builder, s.mesh.triangle_count(), to_string(dev)));
+            const Accel a(s.mesh, make_config(builder, variant, bits, leaf), dev);
+            print_build(a, s.mesh.triangle_count());
+            if (validate) {
+                validate_bvh(a.host_bvh().view(), s.mesh.view());
+                fmt::print("validator    ok\n");
+            }
+            return 0;
+        }
+        if (*rnd) {
+            progress("loading " + (scene.empty() ? default_scene_spec() : scene));
+            const Scene s = load_scene(scene);
+            const int w = width ? width : s.width, h = height ? height : s.height;
+            progress(fmt::format("building {} ({} triangles) on {}", builder, s.mesh.triangle_count(), to_string(dev)));
+            const Accel a(s.mesh, make_config(builder, variant, bits, leaf), dev);
+            progress(fmt::format("rendering view {} ({}x{}, {}{})", view, w, h, mode,
+                                 mode == "ao" ? fmt::format(", {} spp", spp) : ""));
+            const auto img = render(s, a, view, parse_render_mode(mode), w, h, spp, kernel);
+            write_png(out, w, h, 1, img);
+            fmt::print("wrote {}\n", out);
+            return 0;
+        }
+        if (*trc) {
+            const std::vector<Ray> rays = read_rays(rays_path);
+            validate_rays(rays.data(), static_cast<int64_t>(rays.size()));
+            progress("loading " + (scene.empty() ? default_scene_spec() : scene));
+            const Scene s = load_scene(scene);
+            const Accel a(s.mesh, make_config(builder, variant, bits, leaf), dev);
+            progress(fmt::format("tracing {} rays ({})", rays.size(), any_hit ? "any hit" : "closest hit"));
+            const std::vector<Hit> hits = a.trace(rays, any_hit, kernel);
+            write_hits(hits_path, hits);
+            int64_t hit = 0;
+            for (const Hit& h : hits) hit += h.prim >= 0 ? 1 : 0;
+            fmt::print("traced {} rays, {} hit -> {}\n", rays.size(), hit, hits_path);
+            return 0;
+        }
+        if (*bch) {
+            const auto results = bench::run(bo);
+            bench::print_table(results);
+            return 0;
+        }
+    } catch (const grove::Error& e) {
+        fmt::print(stderr, "grove: error: {}\n", e.what());
+        return 1;
+    } catch (const std::exception& e) {
+        fmt::print(stderr, "grove: error: {}\n", e.what());
+        return 1;
+    }
+    return 0;
+}
