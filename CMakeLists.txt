@@ -21,6 +21,11 @@ if(GROVE_CUDA STREQUAL "ON" OR GROVE_CUDA STREQUAL "AUTO")
       set(CMAKE_CUDA_ARCHITECTURES 90)
     endif()
     enable_language(CUDA)
+    # CMake 3.25 does not know nvcc's C++20 flag (nvcc has had it since CUDA 12): teach it.
+    if(NOT DEFINED CMAKE_CUDA20_STANDARD_COMPILE_OPTION OR CMAKE_CUDA20_STANDARD_COMPILE_OPTION STREQUAL "")
+      set(CMAKE_CUDA20_STANDARD_COMPILE_OPTION "-std=c++20")
+      set(CMAKE_CUDA20_EXTENSION_COMPILE_OPTION "-std=c++20")
+    endif()
     set(CMAKE_CUDA_STANDARD 20)
     set(CMAKE_CUDA_STANDARD_REQUIRED ON)
     find_package(CUDAToolkit REQUIRED)
@@ -37,8 +42,12 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(tinyobjloader REQUIRED)
 find_package(LibLZMA REQUIRED)
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(STB REQUIRED IMPORTED_TARGET stb)
+# Debian's libstb-dev: headers under stb/ and the implementations in libstb.
+find_path(STB_INCLUDE_DIR stb/stb_image_write.h REQUIRED)
+find_library(STB_LIBRARY NAMES stb PATH_SUFFIXES x86_64-linux-gnu aarch64-linux-gnu REQUIRED)
+add_library(grove_stb INTERFACE)
+target_include_directories(grove_stb INTERFACE ${STB_INCLUDE_DIR})
+target_link_libraries(grove_stb INTERFACE ${STB_LIBRARY})
 find_package(Threads REQUIRED)
 
 # Host code must not fuse multiply-adds: ray generation and Morton codes are bit-identical
@@ -66,7 +75,7 @@ add_library(grove
   src/io/generators.cpp
   src/io/binary.cpp)
 target_link_libraries(grove PUBLIC grove_core TBB::tbb Threads::Threads
-  PRIVATE fmt::fmt nlohmann_json::nlohmann_json tinyobjloader::tinyobjloader LibLZMA::LibLZMA PkgConfig::STB)
+  PRIVATE fmt::fmt nlohmann_json::nlohmann_json tinyobjloader::tinyobjloader LibLZMA::LibLZMA grove_stb)
 target_compile_options(grove PRIVATE $<$<COMPILE_LANGUAGE:CXX>:${GROVE_HOST_FLAGS}>)
 target_compile_definitions(grove PUBLIC GROVE_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 

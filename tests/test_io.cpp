@@ -26,14 +26,25 @@ namespace fs = std::filesystem;
 using grove::Mesh;
 using grove::Vec3;
 
+fs::path temp_root() { return fs::path(testing::TempDir()) / ("grove_test_io_" + std::to_string(getpid())); }
+
 const std::string& temp_dir() {
     static const std::string dir = [] {
-        fs::path p = fs::path(testing::TempDir()) / ("grove_test_io_" + std::to_string(getpid()));
-        fs::create_directories(p);
-        return p.string();
+        fs::create_directories(temp_root());
+        return temp_root().string();
     }();
     return dir;
 }
+
+// Removes this process's scratch folder when the tests end.
+class TempCleanup : public testing::Environment {
+public:
+    void TearDown() override {
+        std::error_code ec;
+        fs::remove_all(temp_root(), ec);
+    }
+};
+[[maybe_unused]] testing::Environment* const temp_cleanup = testing::AddGlobalTestEnvironment(new TempCleanup);
 
 std::string temp_path(const std::string& file) { return (fs::path(temp_dir()) / file).string(); }
 
@@ -852,7 +863,7 @@ TEST(InstErrors, Rejected) {
 
 // ---------------------------------------------------------------- the shared scenes
 
-TEST(Scenes, Bunny) {
+TEST(SceneFiles, Bunny) {
     const std::string path = scenes_dir() + "/bunny_69k.ply";
     if (!fs::exists(path)) GTEST_SKIP() << "no scenes folder at " << scenes_dir() << " (set GROVE_SCENES)";
     const Mesh m = grove::load_mesh(path);

@@ -21,8 +21,8 @@ namespace grove {
 // visible to the second (which loads after its own increment). The seed had no fences here.
 GROVE_HD int atomic_visit(int32_t* counter) {
 #if GROVE_ON_DEVICE
-    cuda::atomic_ref<int32_t, cuda::thread_scope_device> a(*counter);
-    return a.fetch_add(1, cuda::memory_order_acq_rel);
+    ::cuda::atomic_ref<int32_t, ::cuda::thread_scope_device> a(*counter);
+    return a.fetch_add(1, ::cuda::memory_order_acq_rel);
 #else
     std::atomic_ref<int32_t> a(*counter);
     return a.fetch_add(1, std::memory_order_acq_rel);

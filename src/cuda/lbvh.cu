@@ -72,7 +72,7 @@ __global__ void __launch_bounds__(reduce_block) centroid_bounds_kernel(MeshView 
     __shared__ typename Reduce::TempStorage tmp;
     const float v[6] = {acc.lo.x, acc.lo.y, acc.lo.z, -acc.hi.x, -acc.hi.y, -acc.hi.z};
     for (int k = 0; k < 6; ++k) {
-        const float r = Reduce(tmp).Reduce(v[k], cuda::minimum<float>{});
+        const float r = Reduce(tmp).Reduce(v[k], ::cuda::minimum<float>{});
         if (threadIdx.x == 0) {
             if (k < 3) atomicMin(&s->bounds[k], float_to_ordered(r));
             else atomicMax(&s->bounds[k], float_to_ordered(-r));
@@ -137,8 +137,8 @@ __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView
                 if (local) {
                     const int sl = node - lo;
                     s_box[2 * sl + side] = box;
-                    cuda::atomic_ref<int32_t, cuda::thread_scope_block> c(s_visits[sl]);
-                    if (c.fetch_add(1, cuda::memory_order_acq_rel) == 0) break;
+                    ::cuda::atomic_ref<int32_t, ::cuda::thread_scope_block> c(s_visits[sl]);
+                    if (c.fetch_add(1, ::cuda::memory_order_acq_rel) == 0) break;
                     other = s_box[2 * sl + 1 - side];
                 } else {
                     k.slot_box[2 * node + side] = box;

@@ -10,7 +10,9 @@ namespace grove::cuda {
 const KernelList& kernel_registry() {
     static const KernelList r = [] {
         KernelList k;
-        register_core_kernels(k);
+        register_core_kernels(k);  // first: core_stack stays the default
+        register_aila_kernels(k);
+        register_hapala_kernels(k);
         return k;
     }();
     return r;

@@ -39,6 +39,8 @@ struct KernelEntry {
 using KernelList = std::vector<KernelEntry>;
 const KernelList& kernel_registry();
 void register_core_kernels(KernelList& out);
+void register_aila_kernels(KernelList& out);    // trace_aila.cu
+void register_hapala_kernels(KernelList& out);  // trace_hapala.cu
 
 // Read-only loads through the non-coherent path, as four / three 16-byte loads.
 struct LdgNodeLoader {

@@ -1,0 +1,32 @@
+# grove: two commands do everything on a fresh Debian machine.
+#   make run   - installs what it needs, builds, renders an AO image of the embedded scene and
+#                prints the benchmark table (CUDA when a GPU is present, else the CPU backend)
+#   make test  - installs what it needs, builds, runs every test
+BUILD ?= build
+JOBS ?= $(shell nproc 2>/dev/null || echo 2)
+APT_PACKAGES = cmake ninja-build g++ pkg-config libtbb-dev libfmt-dev nlohmann-json3-dev libcli11-dev \
+               libtinyobjloader-dev libstb-dev liblzma-dev libgtest-dev python3 python3-venv
+SUDO = $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: deps build run test bench clean
+
+deps:
+	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then echo "installing:$$missing"; \
+	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; fi
+
+$(BUILD)/build.ninja:
+	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release
+
+build: deps $(BUILD)/build.ninja
+	ninja -C $(BUILD) -j$(JOBS)
+
+run: build
+	./$(BUILD)/grove render --mode ao --view 0 -o grove-ao.png
+	./$(BUILD)/grove bench --json grove-bench.json
+
+test: build
+	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)
+
+clean:
+	rm -rf $(BUILD)

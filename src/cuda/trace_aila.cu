@@ -1,0 +1,331 @@
+// Aila & Laine 2009 ("Understanding the Efficiency of Ray Traversal on GPUs") and the 2012
+// Kepler/Fermi update: the while-while stack kernels.
+//
+//   aila_while_while    one thread per ray; outer loop until the stack is empty, inner loop
+//                       over inner nodes until a leaf is found, then the leaves.
+//   aila_speculative    while-while with speculative traversal: a found leaf is postponed and
+//                       the lane keeps traversing until every lane of the warp has a leaf.
+//   aila_persistent     persistent threads (grid = SMs x resident blocks) fetching warp
+//                       batches of 32 rays from a global counter, speculative body.
+//   aila_dynamic_fetch  persistent + dynamic fetch: when fewer than kFetchThreshold lanes still
+//                       hold a ray, the empty lanes fetch new rays.
+//
+// All: nearest child first (entry distances from the shared test_children), both children
+// tested per step, the stack in local memory with a sentinel at the bottom.
+//
+// ---- What the 2009/2012 code relied on that is wrong under Volta+ independent thread
+// scheduling (ITS), and what is done here instead ----
+//  * Implicit warp-synchronous execution: the original assumed the lanes of a warp run in
+//    lock step and that the lanes "active" at a vote are exactly the lanes still in a loop.
+//    Under ITS diverged lanes need not reconverge at any point, so `__any(searchingLeaf)` or
+//    `__popc(__ballot(true))` (the dynamic-fetch test) may see an arbitrary subset of the warp.
+//    Here every warp-level loop is warp-uniform: all 32 lanes execute every iteration (lanes
+//    with nothing to do are predicated off), the loop exits only on a vote result that every
+//    lane sees, and each vote has an explicit predicate ("my node is inner and I have no
+//    leaf", "I hold a ray"). So the participating set is always the full warp and every
+//    *_sync uses kFull. __activemask() is never used: it reports the lanes that happen to be
+//    converged, not the lanes that take part, and would be wrong here.
+//  * Non-_sync votes and shuffles (`__any`, `__all`, `__ballot`) were removed for sm_70+ in
+//    CUDA 9 / 11; only the *_sync forms with a real mask are used.
+//  * Volatile shared-memory broadcasts (the dynamic-fetch `volatile int& rayBase =
+//    nextRayArray[threadIdx.y]` written by one lane and read by the others without a barrier):
+//    a data race under ITS. The batch base is broadcast with __shfl_sync(kFull, ..., 0) from
+//    lane 0, which did the atomicAdd. No shared memory is used at all, so no __syncwarp is
+//    needed.
+//  * Legacy texture references (`texture<float4, 1>` + tex1Dfetch on them), removed in CUDA
+//    12: these kernels read nodes and triangles with __ldg (the texture variants live in
+//    trace_hapala.cu and use texture objects).
+//  * Per-lane `break` out of the persistent loop (`if (rayidx >= numRays) break;`): lanes left
+//    the loop individually while the rest kept voting. Here the exit is a warp-uniform
+//    decision (the shuffled batch base, or a vote), so no lane waits at a *_sync for a lane
+//    that has left.
+#include <algorithm>
+#include <cstdint>
+
+#include "src/cuda/trace_common.cuh"
+
+namespace grove::cuda {
+namespace {
+
+constexpr unsigned kFull = 0xffffffffu;
+constexpr int kBlock = 128;           // __launch_bounds__ and the largest block tried
+constexpr int kFetchThreshold = 20;   // dynamic fetch below this many busy lanes (Aila: 20)
+constexpr int32_t kSentinel = 0x7fffffff;  // bottom of the stack / terminated
+constexpr int kStackEntries = traversal_stack_size + 1;  // + the sentinel slot
+// Rays per launch, so that ray indices and the int counter stay far from 2^31.
+constexpr int64_t kChunk = int64_t(1) << 30;
+
+struct KParams {
+    BvhView bvh;
+    const Ray* rays;
+    Hit* hits;
+    int n;
+    int* counter;
+};
+
+// Inner node: 0 <= ref < kSentinel (leaves are negative).
+__device__ __forceinline__ bool is_inner(int32_t ref) {
+    return static_cast<uint32_t>(ref) < static_cast<uint32_t>(kSentinel);
+}
+
+struct RayState {
+    Ray ray;
+    RayBoxPre bpre;
+    RayTriPre tpre;
+    Hit hit;
+};
+
+__device__ __forceinline__ void init_ray(RayState& s, const Ray& r) {
+    s.ray = r;
+    s.bpre = make_ray_box_pre(r);
+    s.tpre = make_ray_tri_pre(r);
+    s.hit = miss_hit(r);
+}
+
+// One inner-node step: test both children against [tmin, hit.t]; continue with the nearer
+// hit child and push the farther one when both are hit; pop when neither is.
+// The stack: stack[0] = kSentinel, sp indexes the top.
+template <class NodeLoader>
+__device__ __forceinline__ void inner_step(int32_t& node, int32_t* stack, int& sp, const NodeLoader& ln,
+                                           const RayState& s) {
+    const BvhNode n = ln(node);
+    float t0, t1;
+    const int mask = test_children(n, s.bpre, s.ray.tmin, s.hit.t, t0, t1);
+    if (mask == 0) {
+        node = stack[sp--];
+        return;
+    }
+    const bool near1 = mask == 2 || (mask == 3 && t1 < t0);  // ties: child 0 first, as trace_stack
+    node = near1 ? n.child[1] : n.child[0];
+    if (mask == 3) stack[++sp] = near1 ? n.child[0] : n.child[1];
+}
+
+// One outer iteration of the speculative while-while body for the whole warp (all 32 lanes
+// must call it together). leaf >= 0 means "no postponed leaf".
+template <bool AnyHit, class NodeLoader, class TriLoader>
+__device__ __forceinline__ void speculative_iteration(int32_t& node, int32_t& leaf, int32_t* stack, int& sp,
+                                                      const NodeLoader& ln, const TriLoader& lt, RayState& s) {
+    // Inner loop, warp-uniform: lanes whose node is not inner sit it out (predicated).
+    for (;;) {
+        if (is_inner(node)) {
+            inner_step(node, stack, sp, ln, s);
+            // First leaf: postpone it and keep traversing (speculatively, with the old hit.t).
+            if (node < 0 && leaf >= 0) {
+                leaf = node;
+                node = stack[sp--];
+            }
+        }
+        // Continue while some lane is still searching for its first leaf. A lane that holds
+        // a postponed leaf and whose node is a second leaf (or the sentinel) just waits.
+        if (!__any_sync(kFull, is_inner(node) && leaf >= 0)) break;
+    }
+    // Leaf loop: per lane, no warp operations (divergence is harmless here).
+    while (leaf < 0) {
+        if (intersect_leaf<AnyHit>(leaf, lt, s.ray, s.tpre, s.hit) && AnyHit) {
+            node = kSentinel;
+            leaf = 0;
+            break;
+        }
+        leaf = node;                         // a second leaf, or "none" (>= 0)
+        if (node < 0) node = stack[sp--];    // it was a leaf: move on
+    }
+}
+
+__device__ __forceinline__ int lane_id() { return static_cast<int>(threadIdx.x & 31); }
+
+// A batch of 32 rays for the warp: lane 0 bumps the counter, everyone gets the base. All 32
+// lanes must call it together (it is only called from warp-uniform control flow).
+__device__ __forceinline__ int fetch_batch(int* counter) {
+    int base = 0;
+    if (lane_id() == 0) base = atomicAdd(counter, 32);
+    return __shfl_sync(kFull, base, 0);
+}
+
+// ---- kernels ----
+
+template <bool AnyHit>
+__global__ void __launch_bounds__(kBlock) aila_while_while_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    int32_t stack[kStackEntries];
+    stack[0] = kSentinel;
+    const int stride = gridDim.x * blockDim.x;
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride) {
+        RayState s;
+        init_ray(s, load_ray(p.rays, i));
+        int32_t node = 0;
+        int sp = 0;
+        while (node != kSentinel) {
+            while (is_inner(node)) inner_step(node, stack, sp, ln, s);
+            while (node < 0) {
+                if (intersect_leaf<AnyHit>(node, lt, s.ray, s.tpre, s.hit) && AnyHit) {
+                    node = kSentinel;
+                    break;
+                }
+                node = stack[sp--];
+            }
+        }
+        store_hit(p.hits, i, s.hit);
+    }
+}
+
+// Speculative traversal of one warp batch [base, base + 32): all 32 lanes call it.
+template <bool AnyHit, class NodeLoader, class TriLoader>
+__device__ __forceinline__ void speculative_batch(const KParams& p, int base, int32_t* stack, const NodeLoader& ln,
+                                                  const TriLoader& lt) {
+    const int i = base + lane_id();
+    const bool valid = i < p.n;
+    RayState s;
+    init_ray(s, load_ray(p.rays, valid ? i : p.n - 1));  // invalid lanes load a valid ray, unused
+    int32_t node = valid ? 0 : kSentinel, leaf = 0;
+    int sp = 0;
+    while (__any_sync(kFull, node != kSentinel)) speculative_iteration<AnyHit>(node, leaf, stack, sp, ln, lt, s);
+    if (valid) store_hit(p.hits, i, s.hit);
+}
+
+template <bool AnyHit>
+__global__ void __launch_bounds__(kBlock) aila_speculative_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    int32_t stack[kStackEntries];
+    stack[0] = kSentinel;
+    // Warp-strided batches: base is the same in all lanes, so the loop is warp-uniform.
+    const int warp = (blockIdx.x * blockDim.x + threadIdx.x) >> 5;
+    const int stride = (gridDim.x * blockDim.x) & ~31;
+    for (int base = warp * 32; base < p.n; base += stride) speculative_batch<AnyHit>(p, base, stack, ln, lt);
+}
+
+template <bool AnyHit>
+__global__ void __launch_bounds__(kBlock) aila_persistent_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    int32_t stack[kStackEntries];
+    stack[0] = kSentinel;
+    for (;;) {
+        const int base = fetch_batch(p.counter);
+        if (base >= p.n) break;  // warp-uniform: base came from one shuffle
+        speculative_batch<AnyHit>(p, base, stack, ln, lt);
+    }
+}
+
+template <bool AnyHit>
+__global__ void __launch_bounds__(kBlock) aila_dynamic_fetch_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    int32_t stack[kStackEntries];
+    stack[0] = kSentinel;
+    const int lane = lane_id();
+    const unsigned lower = (1u << lane) - 1u;
+    RayState s{};
+    int ray_index = -1;  // the lane's ray, -1 = none
+    int32_t node = kSentinel, leaf = 0;
+    int sp = 0;
+    bool exhausted = false;  // warp-uniform: the counter has passed n
+    for (;;) {
+        const unsigned busy = __ballot_sync(kFull, ray_index >= 0);
+        if (!exhausted && __popc(busy) < kFetchThreshold) {
+            const unsigned empty = ~busy;
+            const int count = __popc(empty);
+            int base = 0;
+            if (lane == 0) base = atomicAdd(p.counter, count);
+            base = __shfl_sync(kFull, base, 0);
+            exhausted = base + count >= p.n;  // nothing is left after this batch
+            if ((empty >> lane) & 1u) {
+                const int i = base + __popc(empty & lower);
+                if (i < p.n) {
+                    ray_index = i;
+                    init_ray(s, load_ray(p.rays, i));
+                    node = 0;
+                    leaf = 0;
+                    sp = 0;
+                }
+            }
+        }
+        // Ends once no lane holds a ray; then the counter has passed n (an empty warp that
+        // is not exhausted always fetches, and lane 0 gets a ray unless base >= n).
+        if (!__any_sync(kFull, ray_index >= 0)) break;
+        speculative_iteration<AnyHit>(node, leaf, stack, sp, ln, lt, s);
+        if (ray_index >= 0 && node == kSentinel) {
+            store_hit(p.hits, ray_index, s.hit);
+            ray_index = -1;
+        }
+    }
+}
+
+// ---- launchers ----
+
+using KernelFn = void (*)(KParams);
+
+struct LaunchCache {
+    int device = -1;
+    int block = 0;
+    int blocks_per_sm = 0;
+};
+
+// Block size and resident blocks per SM from the device, cached per kernel (trace() holds a
+// lock around the launch, so the statics are not raced).
+const LaunchCache& launch_config(KernelFn k, LaunchCache& c, const TraceArgs& a) {
+    int dev = 0;
+    GROVE_CUDA_CHECK(cudaGetDevice(&dev));
+    if (c.device != dev) {
+        const int limit = std::max(32, std::min(kBlock, a.max_threads_per_sm > 0 ? a.max_threads_per_sm : kBlock));
+        int min_grid = 0, block = 0;
+        GROVE_CUDA_CHECK(cudaOccupancyMaxPotentialBlockSize(&min_grid, &block, k, 0, limit));
+        block = std::max(32, block & ~31);  // the warp-uniform loops need whole warps
+        int per_sm = 0;
+        GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
+        c = {dev, block, std::max(1, per_sm)};
+    }
+    return c;
+}
+
+template <class Tag>
+TraceLaunch launch(const TraceArgs& a) {
+    static LaunchCache cache[2];
+    const KernelFn k = a.any_hit ? Tag::template kernel<true> : Tag::template kernel<false>;
+    const LaunchCache& c = launch_config(k, cache[a.any_hit ? 1 : 0], a);
+    int grid = 0;
+    int slot = 0;
+    for (int64_t off = 0; off < a.n; off += kChunk, ++slot) {
+        const int n = static_cast<int>(std::min(kChunk, a.n - off));
+        int* counter = a.counter + (slot & 15);  // trace() zeroed 16 ints
+        if (Tag::persistent && slot >= 16) GROVE_CUDA_CHECK(cudaMemsetAsync(counter, 0, sizeof(int), a.stream));
+        grid = grid_for(n, c.block);
+        if (Tag::persistent) grid = std::min(grid, std::max(1, a.sm_count) * c.blocks_per_sm);
+        k<<<grid, c.block, 0, a.stream>>>(KParams{a.bvh, a.rays + off, a.hits + off, n, counter});
+        GROVE_CUDA_CHECK_LAUNCH(Tag::name);
+    }
+    return {c.block, grid, ""};
+}
+
+struct WhileWhile {
+    static constexpr const char* name = "aila_while_while";
+    static constexpr bool persistent = false;
+    template <bool A> static constexpr KernelFn kernel = aila_while_while_kernel<A>;
+};
+struct Speculative {
+    static constexpr const char* name = "aila_speculative";
+    static constexpr bool persistent = false;
+    template <bool A> static constexpr KernelFn kernel = aila_speculative_kernel<A>;
+};
+struct Persistent {
+    static constexpr const char* name = "aila_persistent";
+    static constexpr bool persistent = true;
+    template <bool A> static constexpr KernelFn kernel = aila_persistent_kernel<A>;
+};
+struct DynamicFetch {
+    static constexpr const char* name = "aila_dynamic_fetch";
+    static constexpr bool persistent = true;
+    template <bool A> static constexpr KernelFn kernel = aila_dynamic_fetch_kernel<A>;
+};
+
+}  // namespace
+
+void register_aila_kernels(KernelList& out) {
+    out.push_back({WhileWhile::name, launch<WhileWhile>, true, false});
+    out.push_back({Speculative::name, launch<Speculative>, true, false});
+    out.push_back({Persistent::name, launch<Persistent>, true, false});
+    out.push_back({DynamicFetch::name, launch<DynamicFetch>, true, false});
+}
+
+}  // namespace grove::cuda

@@ -1,0 +1,134 @@
+// The GPU LBVH equals the CPU LBVH node for node, with bit-identical boxes.
+#include <gtest/gtest.h>
+
+#include <cstring>
+
+#include "grove/cuda.hpp"
+#include "grove/grove.hpp"
+#include "src/core/lbvh.hpp"
+#include "tests/test_util.hpp"
+
+using namespace grove;
+
+namespace {
+
+#define REQUIRE_GPU() \
+    if (!cuda::device_present()) GTEST_SKIP() << "no CUDA device"
+
+bool same_node(const BvhNode& a, const BvhNode& b) { return std::memcmp(&a, &b, sizeof(BvhNode)) == 0; }
+
+// Compares the trees from the root: same references, same boxes bit for bit, same parents.
+::testing::AssertionResult same_tree(const HostBvh& cpu, const HostBvh& gpu) {
+    if (cpu.tris.size() != gpu.tris.size()) return ::testing::AssertionFailure() << "triangle counts differ";
+    for (size_t i = 0; i < cpu.tris.size(); ++i)
+        if (std::memcmp(&cpu.tris[i], &gpu.tris[i], sizeof(PackedTri)) != 0)
+            return ::testing::AssertionFailure() << "triangle slot " << i << " differs";
+    std::vector<int32_t> stack{0};
+    int64_t visited = 0;
+    while (!stack.empty()) {
+        const int32_t i = stack.back();
+        stack.pop_back();
+        if (i >= static_cast<int32_t>(gpu.nodes.size()) || i >= static_cast<int32_t>(cpu.nodes.size()))
+            return ::testing::AssertionFailure() << "node " << i << " out of range";
+        if (!same_node(cpu.nodes[i], gpu.nodes[i]))
+            return ::testing::AssertionFailure() << "node " << i << " differs";
+        ++visited;
+        for (int k = 0; k < 2; ++k)
+            if (!is_leaf_ref(cpu.nodes[i].child[k])) stack.push_back(cpu.nodes[i].child[k]);
+    }
+    return ::testing::AssertionSuccess() << visited << " nodes";
+}
+
+void check_mesh(const Mesh& m, const std::string& what) {
+    cuda::DeviceMesh dm(m.view());
+    cuda::BuildWorkspace ws;
+    for (auto variant : {LbvhVariant::baseline, LbvhVariant::shared_memory, LbvhVariant::fused_apetrei})
+        for (int bits : {30, 63})
+            for (int leaf : {1, 4}) {
+                BuildConfig cfg;
+                cfg.variant = variant;
+                cfg.morton_bits = bits;
+                cfg.max_leaf_size = leaf;
+                SCOPED_TRACE(what + " " + to_string(variant) + " " + std::to_string(bits) + "-bit leaf " +
+                             std::to_string(leaf));
+                BuildStats cs;
+                const HostBvh cpu = build_bvh_cpu(m.view(), cfg, &cs);
+                cuda::DeviceBvh d;
+                const BuildStats gs = cuda::build_lbvh(dm.view(), cfg, ws, d);
+                const HostBvh gpu = d.download();
+                ASSERT_NO_THROW(validate_bvh(gpu.view(), m.view()));
+                EXPECT_TRUE(same_tree(cpu, gpu));
+                if (variant != LbvhVariant::fused_apetrei) {
+                    EXPECT_EQ(cpu.nodes.size(), gpu.nodes.size());
+                }
+                EXPECT_EQ(cs.bvh.depth, gs.bvh.depth);
+                EXPECT_EQ(cs.bvh.leaves, gs.bvh.leaves);
+                EXPECT_EQ(cs.bvh.inner_nodes, gs.bvh.inner_nodes);
+                EXPECT_NEAR(cs.bvh.sah_cost, gs.bvh.sah_cost, 1e-6 * cs.bvh.sah_cost);
+                EXPECT_EQ(gs.stages_ms.size(), variant == LbvhVariant::fused_apetrei && m.triangle_count() > leaf ? 3u : 4u);
+            }
+}
+
+Mesh tiny(int n, bool same_centroid) {
+    Mesh m;
+    for (int i = 0; i < n; ++i) {
+        const float x = same_centroid ? 0.0f : static_cast<float>(i);
+        const uint32_t b = static_cast<uint32_t>(m.vertices.size());
+        m.vertices.insert(m.vertices.end(), {{x, 0, 0}, {x + 1, 0, 0}, {x, 1, 0}});
+        m.indices.insert(m.indices.end(), {b, b + 1, b + 2});
+    }
+    return m;
+}
+
+}  // namespace
+
+TEST(CudaBuild, TinyAndDuplicateMeshes) {
+    REQUIRE_GPU();
+    for (int n : {1, 2, 3, 4, 5, 300}) {
+        check_mesh(tiny(n, false), "tiny" + std::to_string(n));
+        check_mesh(tiny(n, true), "same-centroid" + std::to_string(n));
+    }
+}
+
+TEST(CudaBuild, RandomScenes) {
+    REQUIRE_GPU();
+    for (uint32_t seed : {1u, 2u})
+        for (const char* g : {"soup", "terrain", "hairball"}) {
+            const std::string spec = std::string(g) + ":" + std::to_string(100000 + 777 * seed) + ":" + std::to_string(seed);
+            check_mesh(generate_from_spec(spec), spec);
+        }
+}
+
+TEST(CudaBuild, StandardScenes) {
+    REQUIRE_GPU();
+    if (!test::scenes_dir()) GTEST_SKIP() << "no standard scene folder";
+    for (const auto& name : standard_scene_names()) {
+        if (name == "san_miguel" && !std::getenv("GROVE_TEST_BIG")) continue;
+        check_mesh(load_scene(name).mesh, name);
+    }
+}
+
+TEST(CudaBuild, BlockCountDoesNotChangeTheTree) {
+    REQUIRE_GPU();
+    const Mesh m = generate_hairball(50000, 3);
+    cuda::DeviceMesh dm(m.view());
+    cuda::BuildWorkspace ws;
+    const HostBvh cpu = build_bvh_cpu(m.view());
+    for (int blocks : {1, 3, 64})
+        for (auto v : {LbvhVariant::baseline, LbvhVariant::shared_memory}) {
+            BuildConfig cfg;
+            cfg.block_count = blocks;
+            cfg.variant = v;
+            cuda::DeviceBvh d;
+            cuda::build_lbvh(dm.view(), cfg, ws, d);
+            EXPECT_TRUE(same_tree(cpu, d.download())) << blocks << " blocks";
+        }
+}
+
+TEST(CudaBuild, OutOfMemoryIsAnError) {
+    REQUIRE_GPU();
+    cuda::DeviceBuffer b;
+    EXPECT_THROW(b.reserve(size_t(1) << 50), Error);
+    cuda::DeviceBuffer c(1024);  // the device still works afterwards
+    EXPECT_EQ(c.size(), 1024u);
+}

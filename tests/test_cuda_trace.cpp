@@ -1,0 +1,148 @@
+// Every CUDA kernel x ray type against the CPU reference, ray for ray; GPU ray generation
+// bit for bit against the CPU generators.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <cstring>
+
+#include "grove/cuda.hpp"
+#include "grove/grove.hpp"
+#include "tests/test_util.hpp"
+
+using namespace grove;
+
+namespace {
+
+#define REQUIRE_GPU() \
+    if (!cuda::device_present()) GTEST_SKIP() << "no CUDA device"
+
+// GROVE_TEST_RES=WxHxS sets the standard-scene ray sets (the device run uses 1024x768x32).
+void test_resolution(int& w, int& h, int& s) {
+    w = 256;
+    h = 192;
+    s = 4;
+    if (const char* e = std::getenv("GROVE_TEST_RES")) std::sscanf(e, "%dx%dx%d", &w, &h, &s);
+}
+
+template <class T>
+std::vector<T> download(const cuda::DeviceBuffer& b, int64_t n) {
+    std::vector<T> v(n);
+    if (n) GROVE_CUDA_CHECK(cudaMemcpy(v.data(), b.data(), sizeof(T) * n, cudaMemcpyDeviceToHost));
+    return v;
+}
+template <class T>
+void upload(cuda::DeviceBuffer& b, const std::vector<T>& v) {
+    b.reserve(sizeof(T) * std::max<size_t>(1, v.size()));
+    if (!v.empty()) GROVE_CUDA_CHECK(cudaMemcpy(b.data(), v.data(), sizeof(T) * v.size(), cudaMemcpyHostToDevice));
+}
+
+// Runs every kernel on the rays; closest hits against `ref` (CPU), any hits against it too.
+void check_all_kernels(const Mesh& m, const BvhView& dbvh, const std::vector<Ray>& rays, const std::vector<Hit>& ref,
+                       const std::string& what) {
+    cuda::DeviceBuffer dr, dh;
+    upload(dr, rays);
+    dh.reserve(sizeof(Hit) * std::max<size_t>(1, rays.size()));
+    const int64_t n = static_cast<int64_t>(rays.size());
+    for (const auto& k : cuda::kernel_names()) {
+        SCOPED_TRACE(what + " kernel " + k);
+        cuda::trace(dbvh, dr.as<Ray>(), dh.as<Hit>(), n, false, k);
+        GROVE_CUDA_CHECK(cudaDeviceSynchronize());
+        const auto closest = download<Hit>(dh, n);
+        // FMA contraction on the GPU moves t by a few ulps.
+        EXPECT_TRUE(test::same_closest(m, rays, ref, closest, 2e-5f, 1e-4f));
+        cuda::trace(dbvh, dr.as<Ray>(), dh.as<Hit>(), n, true, k);
+        GROVE_CUDA_CHECK(cudaDeviceSynchronize());
+        EXPECT_TRUE(test::same_occlusion(ref, download<Hit>(dh, n)));
+    }
+}
+
+}  // namespace
+
+TEST(CudaTrace, KernelsAreRegistered) {
+    REQUIRE_GPU();
+    EXPECT_GE(cuda::kernel_names().size(), 2u);
+    EXPECT_THROW(cuda::trace({}, nullptr, nullptr, 1, false, "no_such_kernel"), Error);
+}
+
+TEST(CudaTrace, RandomScenesAgainstBruteForce) {
+    REQUIRE_GPU();
+    for (uint32_t seed : {21u, 22u, 23u})
+        for (const char* g : {"soup", "terrain", "hairball"}) {
+            const std::string spec = std::string(g) + ":5000:" + std::to_string(seed);
+            const Mesh m = generate_from_spec(spec);
+            const std::vector<Ray> rays = test::random_rays(m, 20000, seed);
+            std::vector<Hit> ref(rays.size());
+            trace_brute_force(m.view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
+            cuda::DeviceMesh dm(m.view());
+            cuda::BuildWorkspace ws;
+            cuda::DeviceBvh d;
+            cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+            check_all_kernels(m, d.view(), rays, ref, spec + " lbvh");
+            // And on the CPU's SAH tree.
+            BuildConfig sah;
+            sah.builder = Builder::sah;
+            cuda::DeviceBvh ds;
+            ds.upload(build_bvh_cpu(m.view(), sah));
+            check_all_kernels(m, ds.view(), rays, ref, spec + " sah");
+        }
+}
+
+TEST(CudaTrace, RayGenerationIsBitIdentical) {
+    REQUIRE_GPU();
+    const Scene s = load_scene("terrain:50000");
+    const Accel a(s.mesh);
+    const CameraFrame cam = make_camera(s.views[1], 320, 240, s.near_t, s.far_t);
+    const std::vector<Ray> cpu_primary = generate_primary_rays(cam);
+    cuda::DeviceBuffer dp, dh, dout, scratch;
+    dp.reserve(sizeof(Ray) * cpu_primary.size());
+    cuda::generate_primary_rays(cam, dp.as<Ray>());
+    const auto gpu_primary = download<Ray>(dp, static_cast<int64_t>(cpu_primary.size()));
+    EXPECT_EQ(0, std::memcmp(cpu_primary.data(), gpu_primary.data(), sizeof(Ray) * cpu_primary.size()));
+    const std::vector<Hit> hits = a.trace(cpu_primary, false);
+    upload(dh, hits);
+    cuda::DeviceMesh dm(s.mesh.view());
+    for (RayType t : {RayType::ao, RayType::diffuse}) {
+        const SecondaryParams p = secondary_params(s, t, 1);
+        const auto cpu_sec = generate_secondary_rays(s.mesh.view(), cpu_primary, hits, p);
+        const int64_t n = cuda::generate_secondary_rays(dm.view(), dp.as<Ray>(), dh.as<Hit>(),
+                                                        static_cast<int64_t>(hits.size()), p, nullptr, scratch);
+        ASSERT_EQ(n, static_cast<int64_t>(cpu_sec.size()));
+        dout.reserve(sizeof(Ray) * n);
+        cuda::generate_secondary_rays(dm.view(), dp.as<Ray>(), dh.as<Hit>(), static_cast<int64_t>(hits.size()), p,
+                                      dout.as<Ray>(), scratch);
+        const auto gpu_sec = download<Ray>(dout, n);
+        EXPECT_EQ(0, std::memcmp(cpu_sec.data(), gpu_sec.data(), sizeof(Ray) * n)) << to_string(t);
+    }
+}
+
+TEST(CudaTrace, StandardScenesAtTheirViews) {
+    REQUIRE_GPU();
+    if (!test::scenes_dir()) GTEST_SKIP() << "no standard scene folder";
+    int w, h, spp;
+    test_resolution(w, h, spp);
+    for (const auto& name : standard_scene_names()) {
+        if (name == "san_miguel" && !std::getenv("GROVE_TEST_BIG")) continue;
+        const Scene s = load_scene(name);
+        const HostBvh cpu_bvh = build_bvh_cpu(s.mesh.view());
+        cuda::DeviceMesh dm(s.mesh.view());
+        cuda::BuildWorkspace ws;
+        cuda::DeviceBvh d;
+        cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+        for (size_t v = 0; v < s.views.size(); ++v) {
+            const auto primary = generate_primary_rays(make_camera(s.views[v], w, h, s.near_t, s.far_t));
+            std::vector<Hit> ph(primary.size());
+            trace_cpu(cpu_bvh.view(), primary.data(), ph.data(), static_cast<int64_t>(ph.size()), false);
+            for (RayType t : {RayType::primary, RayType::ao, RayType::diffuse}) {
+                std::vector<Ray> rays = primary;
+                if (t != RayType::primary) {
+                    SecondaryParams p = secondary_params(s, t, static_cast<uint32_t>(v));
+                    p.samples = spp;
+                    rays = generate_secondary_rays(s.mesh.view(), primary, ph, p);
+                }
+                std::vector<Hit> ref(rays.size());
+                trace_cpu(cpu_bvh.view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
+                check_all_kernels(s.mesh, d.view(), rays, ref, name + "/" + s.views[v].name + "/" + to_string(t));
+            }
+        }
+    }
+}

@@ -1,0 +1,123 @@
+// The CUDA backend of `grove bench`: device-resident mesh, tree and rays; CUDA events
+// around the build stages and around the trace launch alone.
+#include <fmt/core.h>
+
+#include "grove/cuda.hpp"
+#include "tools/bench_backend.hpp"
+
+namespace grove::bench {
+namespace {
+
+class CudaBackend final : public Backend {
+public:
+    CudaBackend() {
+        if (!cuda::device_present()) throw Error("no CUDA device is present (use --device cpu)");
+        info_ = cuda::device_info();
+        bandwidth_ = cuda::measure_copy_bandwidth();
+        flush_.reserve(2 * info_.l2_bytes + (1 << 20));
+        GROVE_CUDA_CHECK(cudaStreamCreate(&stream_));
+        GROVE_CUDA_CHECK(cudaEventCreate(&e0_));
+        GROVE_CUDA_CHECK(cudaEventCreate(&e1_));
+    }
+    ~CudaBackend() override {
+        cudaEventDestroy(e0_);
+        cudaEventDestroy(e1_);
+        cudaStreamDestroy(stream_);
+    }
+    std::string name() const override { return "cuda"; }
+    nlohmann::json device_meta() const override {
+        return {{"name", info_.name},
+                {"kind", "cuda"},
+                {"sm_count", info_.sm_count},
+                {"compute_capability", fmt::format("{}.{}", info_.cc_major, info_.cc_minor)},
+                {"clock_mhz", info_.clock_mhz},
+                {"memory_clock_mhz", info_.memory_clock_mhz},
+                {"memory_bus_bits", info_.memory_bus_bits},
+                {"l2_bytes", info_.l2_bytes},
+                {"global_bytes", info_.global_bytes},
+                {"copy_bandwidth_gb_per_s", bandwidth_ / 1e9},
+                {"driver_version", info_.driver_version},
+                {"cuda_runtime_version", info_.runtime_version}};
+    }
+    BuildResult build(const Scene& s, const BuildConfig& cfg) override {
+        const std::string key = fmt::format("{}:{}:{}", s.source, s.mesh.triangle_count(),
+                                            static_cast<const void*>(s.mesh.vertices.data()));
+        if (mesh_key_ != key) {
+            mesh_ = std::make_unique<cuda::DeviceMesh>(s.mesh.view());
+            mesh_key_ = key;
+        }
+        BuildConfig c = cfg;
+        BuildStats st;
+        if (c.builder == Builder::sah) {
+            st = {};
+            HostBvh h = build_bvh_cpu(s.mesh.view(), c, &st);
+            bvh_.upload(h);
+        } else {
+            ws_.reserve(s.mesh.triangle_count(), c);
+            st = cuda::build_lbvh(mesh_->view(), c, ws_, bvh_, stream_);
+        }
+        return {st.stages_ms, st.total_ms, st.bvh};
+    }
+    std::vector<std::string> kernels() const override { return cuda::kernel_names(); }
+    void prepare_rays(const Scene& s, const CameraFrame& cam, RayType type, uint32_t view, int samples) override {
+        const int64_t np = static_cast<int64_t>(cam.width) * cam.height;
+        primary_.reserve(sizeof(Ray) * np);
+        phits_.reserve(sizeof(Hit) * np);
+        cuda::generate_primary_rays(cam, primary_.as<Ray>(), stream_);
+        cuda::trace(bvh_.view(), primary_.as<Ray>(), phits_.as<Hit>(), np, false, "", stream_);
+        if (type == RayType::primary) {
+            n_ = np;
+            rays_.reserve(sizeof(Ray) * n_);
+            GROVE_CUDA_CHECK(cudaMemcpyAsync(rays_.data(), primary_.data(), sizeof(Ray) * n_, cudaMemcpyDeviceToDevice, stream_));
+        } else {
+            SecondaryParams p = secondary_params(s, type, view);
+            p.samples = samples;
+            n_ = cuda::generate_secondary_rays(mesh_->view(), primary_.as<Ray>(), phits_.as<Hit>(), np, p, nullptr,
+                                               scratch_, stream_);
+            rays_.reserve(sizeof(Ray) * std::max<int64_t>(1, n_));
+            cuda::generate_secondary_rays(mesh_->view(), primary_.as<Ray>(), phits_.as<Hit>(), np, p, rays_.as<Ray>(),
+                                          scratch_, stream_);
+        }
+        hits_.reserve(sizeof(Hit) * std::max<int64_t>(1, n_));
+        GROVE_CUDA_CHECK(cudaStreamSynchronize(stream_));
+    }
+    int64_t ray_count() const override { return n_; }
+    double trace_ms(const std::string& kernel, bool any_hit, bool fresh) override {
+        if (fresh) GROVE_CUDA_CHECK(cudaMemsetAsync(flush_.data(), fresh_byte_++, flush_.size(), stream_));
+        GROVE_CUDA_CHECK(cudaEventRecord(e0_, stream_));
+        last_launch_ = cuda::trace(bvh_.view(), rays_.as<Ray>(), hits_.as<Hit>(), n_, any_hit, kernel, stream_);
+        GROVE_CUDA_CHECK(cudaEventRecord(e1_, stream_));
+        GROVE_CUDA_CHECK(cudaEventSynchronize(e1_));
+        float ms = 0;
+        GROVE_CUDA_CHECK(cudaEventElapsedTime(&ms, e0_, e1_));
+        return ms;
+    }
+    std::vector<Hit> hits() const override {
+        std::vector<Hit> h(n_);
+        if (n_) GROVE_CUDA_CHECK(cudaMemcpy(h.data(), hits_.data(), sizeof(Hit) * n_, cudaMemcpyDeviceToHost));
+        return h;
+    }
+    nlohmann::json launch_meta(const std::string&) const override {
+        return {{"kernel", last_launch_.kernel}, {"block_size", last_launch_.block_size}, {"grid_size", last_launch_.grid_size}};
+    }
+
+private:
+    cuda::DeviceInfo info_;
+    double bandwidth_ = 0;
+    cudaStream_t stream_{};
+    cudaEvent_t e0_{}, e1_{};
+    std::string mesh_key_;
+    std::unique_ptr<cuda::DeviceMesh> mesh_;
+    cuda::BuildWorkspace ws_;
+    cuda::DeviceBvh bvh_;
+    cuda::DeviceBuffer primary_, phits_, rays_, hits_, scratch_, flush_;
+    int64_t n_ = 0;
+    int fresh_byte_ = 0;
+    cuda::TraceLaunch last_launch_;
+};
+
+}  // namespace
+
+std::unique_ptr<Backend> make_cuda_backend() { return std::make_unique<CudaBackend>(); }
+
+}  // namespace grove::bench
