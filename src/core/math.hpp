@@ -46,8 +46,22 @@ GROVE_HD float sqrt_rn(float a) {
 #endif
 }
 
-GROVE_HD float min_f(float a, float b) { return fminf(a, b); }
-GROVE_HD float max_f(float a, float b) { return fmaxf(a, b); }
+// fminf/fmaxf on the device (one instruction); on the host a compare, which compiles to
+// minss/maxss where libm's fminf would be a call.
+GROVE_HD float min_f(float a, float b) {
+#if GROVE_ON_DEVICE
+    return fminf(a, b);
+#else
+    return b < a ? b : a;
+#endif
+}
+GROVE_HD float max_f(float a, float b) {
+#if GROVE_ON_DEVICE
+    return fmaxf(a, b);
+#else
+    return b > a ? b : a;
+#endif
+}
 
 GROVE_HD Vec3 operator+(Vec3 a, Vec3 b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
 GROVE_HD Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }

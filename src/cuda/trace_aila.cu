@@ -25,8 +25,8 @@
 //    leaf", "I hold a ray"). So the participating set is always the full warp and every
 //    *_sync uses kFull. __activemask() is never used: it reports the lanes that happen to be
 //    converged, not the lanes that take part, and would be wrong here.
-//  * Non-_sync votes and shuffles (`__any`, `__all`, `__ballot`) were removed for sm_70+ in
-//    CUDA 9 / 11; only the *_sync forms with a real mask are used.
+//  * Non-_sync votes and shuffles (`__any`, `__all`, `__ballot`, `__shfl`): deprecated in CUDA 9
+//    and not available when compiling for sm_70+; only the *_sync forms with a real mask.
 //  * Volatile shared-memory broadcasts (the dynamic-fetch `volatile int& rayBase =
 //    nextRayArray[threadIdx.y]` written by one lane and read by the others without a barrier):
 //    a data race under ITS. The batch base is broadcast with __shfl_sync(kFull, ..., 0) from

@@ -34,7 +34,8 @@
 //    a first leaf", "not done", "holds a ray"), so the participating set is the full warp and
 //    every *_sync uses kFull. __activemask() is never used (it reports converged lanes, not the
 //    lanes that take part).
-//  * Non-_sync intrinsics (`__all`, `__any`, `__ballot`): removed for sm_70+; *_sync only.
+//  * Non-_sync intrinsics (`__all`, `__any`, `__ballot`): deprecated in CUDA 9 and not available
+//    when compiling for sm_70+; only the *_sync forms with a real mask are used.
 //  * Volatile shared-memory tricks (per-warp ray-batch base in `volatile` shared memory written
 //    by one lane, read by the others without a barrier): a race under ITS. The base is broadcast
 //    with __shfl_sync from lane 0, which did the atomicAdd; no shared memory is used.
