@@ -18,12 +18,14 @@ namespace grove {
 // leaf that pads the root of a one-leaf tree; its box is a copy of its sibling's.
 // axis_info bits 0-1: the split axis; bit 2: child 1 (not child 0) lies on the low side of
 // that axis, i.e. is the near child for a ray with a non-negative direction on it.
+// parent: -1 at the root, else (parent index << 3) | (parent's split axis << 1) | (this node is
+// the parent's low child), so the stackless kernels climb with one load.
 struct alignas(16) BvhNode {
     float c0_lo_x, c0_hi_x, c0_lo_y, c0_hi_y;
     float c1_lo_x, c1_hi_x, c1_lo_y, c1_hi_y;
     float c0_lo_z, c0_hi_z, c1_lo_z, c1_hi_z;
     int32_t child[2];
-    int32_t parent;  // -1 at the root
+    int32_t parent;  // -1 at the root, else encode_parent(...)
     int32_t axis_info;
 };
 static_assert(sizeof(BvhNode) == 64, "BvhNode is 64 bytes");
@@ -36,6 +38,12 @@ GROVE_HD bool is_leaf_ref(int32_t ref) { return ref < 0; }
 GROVE_HD int32_t leaf_first(int32_t ref) { return (~ref) >> 4; }
 GROVE_HD int32_t leaf_count(int32_t ref) { return (~ref) & 15; }
 GROVE_HD int axis_of(int32_t axis_info) { return axis_info & 3; }
+GROVE_HD int32_t encode_parent(int32_t parent, int parent_axis, bool is_low) {
+    return (parent << 3) | (parent_axis << 1) | (is_low ? 1 : 0);
+}
+GROVE_HD int32_t parent_index(int32_t p) { return p < 0 ? -1 : p >> 3; }
+GROVE_HD int parent_axis(int32_t p) { return (p >> 1) & 3; }
+GROVE_HD bool is_low_child(int32_t p) { return (p & 1) != 0; }
 GROVE_HD bool low_child_is_1(int32_t axis_info) { return (axis_info & 4) != 0; }
 
 GROVE_HD Aabb child_box(const BvhNode& n, int k) {

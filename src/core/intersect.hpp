@@ -10,7 +10,7 @@ namespace grove {
 // of the same sign (as in Aila & Laine's kernels) so no 0 * inf = NaN can arise.
 struct RayBoxPre {
     Vec3 inv_dir;
-    Vec3 org_inv;  // org * inv_dir
+    Vec3 org;
 };
 
 GROVE_HD float safe_inv(float d) {
@@ -22,7 +22,7 @@ GROVE_HD float safe_inv(float d) {
 GROVE_HD RayBoxPre make_ray_box_pre(const Ray& r) {
     RayBoxPre p;
     p.inv_dir = {safe_inv(r.dir.x), safe_inv(r.dir.y), safe_inv(r.dir.z)};
-    p.org_inv = {r.org.x * p.inv_dir.x, r.org.y * p.inv_dir.y, r.org.z * p.inv_dir.z};
+    p.org = r.org;
     return p;
 }
 
@@ -30,12 +30,14 @@ GROVE_HD RayBoxPre make_ray_box_pre(const Ray& r) {
 // never culls a box that the exact ray touches (Ize 2013; pbrt-v4).
 constexpr float box_far_scale = 1.0000003576278687f;
 
-// Returns the entry distance and whether [tmin, tmax] overlaps the slab interval.
+// Returns the entry distance and whether [tmin, tmax] overlaps the slab interval. The
+// (lo - org) * inv form has a small relative error only; Aila's lo * inv - org * inv (one
+// FMA) cancels badly for far origins and could cull a box the ray touches.
 GROVE_HD bool ray_box(const RayBoxPre& p, float lox, float hix, float loy, float hiy, float loz,
                       float hiz, float tmin, float tmax, float& t_entry) {
-    const float x0 = lox * p.inv_dir.x - p.org_inv.x, x1 = hix * p.inv_dir.x - p.org_inv.x;
-    const float y0 = loy * p.inv_dir.y - p.org_inv.y, y1 = hiy * p.inv_dir.y - p.org_inv.y;
-    const float z0 = loz * p.inv_dir.z - p.org_inv.z, z1 = hiz * p.inv_dir.z - p.org_inv.z;
+    const float x0 = (lox - p.org.x) * p.inv_dir.x, x1 = (hix - p.org.x) * p.inv_dir.x;
+    const float y0 = (loy - p.org.y) * p.inv_dir.y, y1 = (hiy - p.org.y) * p.inv_dir.y;
+    const float z0 = (loz - p.org.z) * p.inv_dir.z, z1 = (hiz - p.org.z) * p.inv_dir.z;
     const float tn = max_f(max_f(min_f(x0, x1), min_f(y0, y1)), max_f(min_f(z0, z1), tmin));
     const float tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), max_f(z0, z1)) * box_far_scale;
     t_entry = tn;

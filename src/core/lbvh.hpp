@@ -98,15 +98,27 @@ GROVE_HD void pack_triangle(const MeshView& m, uint32_t prim, PackedTri* tris, i
     box = triangle_box(a, b, c);
 }
 
-GROVE_HD BvhNode make_node(Aabb b0, Aabb b1, int32_t r0, int32_t r1, int32_t parent) {
+// A node with its parent unset (-1, the root's value); whoever completes the parent links it.
+GROVE_HD BvhNode make_node(Aabb b0, Aabb b1, int32_t r0, int32_t r1) {
     BvhNode o;
     set_child_box(o, 0, b0);
     set_child_box(o, 1, b1);
     o.child[0] = r0;
     o.child[1] = r1;
-    o.parent = parent;
+    o.parent = -1;
     o.axis_info = split_axis_info(b0, b1);
     return o;
+}
+
+// Writes node `me` and the parent links of its inner children. The children were written
+// before (by this thread, or by one whose release this thread acquired), so this store is
+// the last word on their parent field.
+GROVE_HD void write_node(BvhNode* out, int32_t me, const BvhNode& node) {
+    out[me] = node;
+    const int lo = low_child_is_1(node.axis_info) ? 1 : 0;
+    const int axis = axis_of(node.axis_info);
+    if (node.child[0] >= 0) out[node.child[0]].parent = encode_parent(me, axis, lo == 0);
+    if (node.child[1] >= 0) out[node.child[1]].parent = encode_parent(me, axis, lo == 1);
 }
 
 // Stage 4 (baseline): the thread of sorted leaf i packs its triangle, then climbs. At each
@@ -127,12 +139,10 @@ GROVE_HD void karras_bottom_up_step(const MeshView& m, const uint32_t* ids, int 
         const Aabb b1 = side == 0 ? other : box;
         box = merge(b0, b1);
         const int32_t oi = k.out_index[node];
-        if (k.range_last[node] - k.range_first[node] + 1 > max_leaf) {
-            const int32_t p = k.parent[node];
-            out[oi] = make_node(b0, b1, karras_output_ref(k, max_leaf, k.child[2 * node]),
-                                karras_output_ref(k, max_leaf, k.child[2 * node + 1]),
-                                p < 0 ? -1 : k.out_index[p]);
-        }
+        if (k.range_last[node] - k.range_first[node] + 1 > max_leaf)
+            write_node(out, oi,
+                       make_node(b0, b1, karras_output_ref(k, max_leaf, k.child[2 * node]),
+                                 karras_output_ref(k, max_leaf, k.child[2 * node + 1])));
         from = node;
         node = k.parent[node];
     }
@@ -140,7 +150,7 @@ GROVE_HD void karras_bottom_up_step(const MeshView& m, const uint32_t* ids, int 
 
 // The whole tree as one leaf (n <= max_leaf): child 1 is the empty leaf with a copy of the box.
 GROVE_HD BvhNode single_leaf_root(Aabb box, int32_t n) {
-    return make_node(box, box, make_leaf_ref(0, n), make_leaf_ref(0, 0), -1);
+    return make_node(box, box, make_leaf_ref(0, n), make_leaf_ref(0, 0));
 }
 
 // ---- Apetrei 2014: hierarchy and boxes in one bottom-up pass ----
@@ -185,17 +195,13 @@ GROVE_HD void apetrei_step(const MeshView& m, const Key* keys, const uint32_t* i
         box = merge(b0, b1);
         const int size = last - first + 1;
         if (first == 0 && last == n - 1) {
-            out[0] = make_node(b0, b1, r0, r1, -1);
+            write_node(out, 0, make_node(b0, b1, r0, r1));
             mark_unused_slot(out[p.split + 1]);
-            // The children wrote slot p.split + 1 as their parent before the root was known.
-            if (r0 >= 0) out[r0].parent = 0;
-            if (r1 >= 0) out[r1].parent = 0;
             return;
         }
         if (size > max_leaf) {
-            const ApetreiParent pp = apetrei_parent(keys, n, first, last);
             ref = p.split + 1;
-            out[ref] = make_node(b0, b1, r0, r1, pp.split + 1);
+            write_node(out, ref, make_node(b0, b1, r0, r1));
         } else {
             ref = make_leaf_ref(first, size);
             mark_unused_slot(out[p.split + 1]);

@@ -39,7 +39,9 @@ GROVE_HD bool intersect_leaf(int32_t ref, const TriLoader& load_tri, const Ray& 
         int32_t prim;
         load_tri(i, v0, v1, v2, prim);
         float t, u, v;
-        if (ray_triangle(ray, pre, v0, v1, v2, ray.tmin, hit.t, t, u, v)) {
+        // Ties at equal t go to the smaller primitive index, so every kernel agrees.
+        if (ray_triangle(ray, pre, v0, v1, v2, ray.tmin, hit.t, t, u, v) &&
+            (t < hit.t || hit.prim < 0 || prim < hit.prim)) {
             hit = {t, prim, u, v};
             if (AnyHit) return true;
         }
@@ -137,11 +139,11 @@ GROVE_HD int32_t stackless_step(StacklessCursor& c, const NodeLoader& load_node,
                                 const RayBoxPre& pre, float tmax) {
     if (c.from == from_child) {
         if (c.node == 0) return stackless_done;
-        const int32_t parent = load_node(c.node).parent;
-        const BvhNode p = load_node(parent);
-        const int nc = near_child(p, ray);
-        c.from = p.child[nc] == c.node ? from_sibling : from_child;
-        c.node = parent;
+        // One load: the parent link carries the parent's axis and this node's side.
+        const int32_t p = load_node(c.node).parent;
+        const bool is_near = (get(ray.dir, parent_axis(p)) >= 0.0f) == is_low_child(p);
+        c.from = is_near ? from_sibling : from_child;
+        c.node = parent_index(p);
         return stackless_continue;
     }
     const BvhNode n = load_node(c.node);
@@ -158,7 +160,7 @@ GROVE_HD int32_t stackless_step(StacklessCursor& c, const NodeLoader& load_node,
         c.from = from_child;  // the subtree of c.node is done
         return stackless_continue;
     }
-    const int32_t ref = n.child[target];
+    const int32_t ref = target ? n.child[1] : n.child[0];  // no runtime index: keeps n in registers
     if (!is_leaf_ref(ref)) {
         c.node = ref;
         c.from = from_parent;

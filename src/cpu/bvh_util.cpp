@@ -140,7 +140,10 @@ void validate_bvh(const BvhView& b, const MeshView& m) {
                 if (r >= b.node_count) fail(where + ": child index out of range");
                 if (node_seen[r]++) fail("node " + std::to_string(r) + " is reached twice");
                 const BvhNode& c = b.nodes[r];
-                if (c.parent != ni) fail("node " + std::to_string(r) + ": parent pointer is wrong");
+                if (parent_index(c.parent) != ni) fail("node " + std::to_string(r) + ": parent pointer is wrong");
+                if (parent_axis(c.parent) != axis_of(n.axis_info) ||
+                    is_low_child(c.parent) != ((low_child_is_1(n.axis_info) ? 1 : 0) == k))
+                    fail("node " + std::to_string(r) + ": parent link's axis or side is wrong");
                 if (!box_contains(cb, node_union(c))) fail("node " + std::to_string(r) + " sticks out of its parent box");
                 stack.push_back(r);
             }

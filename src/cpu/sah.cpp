@@ -119,7 +119,7 @@ struct Flattener {
     const std::vector<uint32_t>& idx;
     HostBvh& bvh;
 
-    int32_t ref_of(const TmpNode& c, int32_t parent) {
+    int32_t ref_of(const TmpNode& c) {
         if (c.leaf()) {
             const int32_t first = static_cast<int32_t>(bvh.tris.size());
             for (int i = c.first; i < c.first + c.count; ++i) {
@@ -129,14 +129,14 @@ struct Flattener {
             }
             return make_leaf_ref(first, c.count);
         }
-        return emit(c, parent);
+        return emit(c);
     }
-    int32_t emit(const TmpNode& n, int32_t parent) {
+    int32_t emit(const TmpNode& n) {
         const int32_t me = static_cast<int32_t>(bvh.nodes.size());
         bvh.nodes.emplace_back();
-        const int32_t r0 = ref_of(*n.child[0], me);
-        const int32_t r1 = ref_of(*n.child[1], me);
-        bvh.nodes[me] = make_node(n.child[0]->box, n.child[1]->box, r0, r1, parent);
+        const int32_t r0 = ref_of(*n.child[0]);
+        const int32_t r1 = ref_of(*n.child[1]);
+        write_node(bvh.nodes.data(), me, make_node(n.child[0]->box, n.child[1]->box, r0, r1));
         return me;
     }
 };
@@ -161,11 +161,11 @@ HostBvh build_sah_cpu(const MeshView& m, const BuildConfig& cfg, BuildStats* sta
     bvh.tris.reserve(n);
     Flattener f{m, idx, bvh};
     if (root->leaf()) {
-        f.ref_of(*root, -1);
+        f.ref_of(*root);
         bvh.nodes = {single_leaf_root(root->box, root->count)};
     } else {
         bvh.nodes.reserve(n);
-        f.emit(*root, -1);
+        f.emit(*root);
     }
     const double t_flat = sw.lap_ms();
     if (stats) {

@@ -63,7 +63,7 @@ void trace_brute_force(const MeshView& m, const Ray* rays, Hit* hits, int64_t n,
                 Vec3 a, b, c;
                 load_triangle(m, static_cast<uint32_t>(p), a, b, c);
                 float t, u, v;
-                if (ray_triangle(r, pre, a, b, c, r.tmin, h.t, t, u, v)) {
+                if (ray_triangle(r, pre, a, b, c, r.tmin, h.t, t, u, v) && (t < h.t || h.prim < 0)) {
                     h = {t, static_cast<int32_t>(p), u, v};
                     if (any_hit) break;
                 }

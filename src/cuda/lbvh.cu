@@ -148,12 +148,10 @@ __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView
                 const Aabb b0 = side == 0 ? box : other;
                 const Aabb b1 = side == 0 ? other : box;
                 box = merge(b0, b1);
-                if (last - first + 1 > max_leaf) {
-                    const int32_t p = k.parent[node];
-                    out[k.out_index[node]] = make_node(b0, b1, karras_output_ref(k, max_leaf, k.child[2 * node]),
-                                                       karras_output_ref(k, max_leaf, k.child[2 * node + 1]),
-                                                       p < 0 ? -1 : k.out_index[p]);
-                }
+                if (last - first + 1 > max_leaf)
+                    write_node(out, k.out_index[node],
+                               make_node(b0, b1, karras_output_ref(k, max_leaf, k.child[2 * node]),
+                                         karras_output_ref(k, max_leaf, k.child[2 * node + 1])));
                 from = node;
                 node = k.parent[node];
             }
@@ -201,7 +199,7 @@ __global__ void stats_kernel(const BvhNode* nodes, int count, SmallBlock* s) {
                 atomicAdd(&s->leaves, 1ull);
                 atomicAdd(&s->histogram[cnt], 1ull);
                 int depth = 2;
-                for (int32_t p = static_cast<int32_t>(i); p != 0; p = nodes[p].parent) ++depth;
+                for (int32_t p = static_cast<int32_t>(i); p != 0; p = parent_index(nodes[p].parent)) ++depth;
                 atomicMax(&s->depth, depth);
             } else {
                 sum += sah_traversal_cost * a;
