@@ -33,7 +33,7 @@ Summary summarize(std::vector<double> v) {
         s.ci_low = v[lo - 1];
         s.ci_high = v[hi - 1];
     } else {
-        // n < 6: the ranks fall outside the sample, so report the range and say so.
+        // n <= 7: the ranks fall outside 1..n, so report the range and say so.
         s.ci_low = v.front();
         s.ci_high = v.back();
         s.ci_exact = false;
@@ -41,7 +41,7 @@ Summary summarize(std::vector<double> v) {
     return s;
 }
 
-nlohmann::json to_json(const Summary& s) {
+nlohmann::ordered_json to_json(const Summary& s) {
     return {{"median", s.median}, {"ci_low", s.ci_low}, {"ci_high", s.ci_high},
             {"n", s.n},           {"ci_exact", s.ci_exact}, {"samples", s.samples}};
 }
@@ -87,7 +87,7 @@ uint64_t hit_checksum(const std::vector<Hit>& hits) {
 class CpuBackend final : public Backend {
 public:
     std::string name() const override { return "cpu"; }
-    nlohmann::json device_meta() const override {
+    nlohmann::ordered_json device_meta() const override {
         return {{"name", cpu_model()}, {"kind", "cpu"}, {"threads", std::thread::hardware_concurrency()}};
     }
     BuildResult build(const Scene& s, const BuildConfig& cfg) override {
@@ -130,7 +130,7 @@ void progress(const std::string& msg) { fmt::print(stderr, "[bench] {}\n", msg);
 
 }  // namespace
 
-nlohmann::json run(const Options& opt_in) {
+nlohmann::ordered_json run(const Options& opt_in) {
     Options opt = opt_in;
     const Device dev = parse_device(opt.device);
     std::unique_ptr<Backend> be = dev == Device::cuda ? make_cuda_backend() : std::make_unique<CpuBackend>();
@@ -142,7 +142,7 @@ nlohmann::json run(const Options& opt_in) {
     if (opt.kernels.size() == 1 && opt.kernels[0] == "all") opt.kernels = be->kernels();
     if (opt.kernels.empty()) opt.kernels = {be->kernels().front()};
 
-    nlohmann::json out;
+    nlohmann::ordered_json out;
     out["schema"] = "grove-results";
     out["schema_version"] = 1;
     out["meta"] = {{"tool", "grove"},
@@ -154,8 +154,8 @@ nlohmann::json run(const Options& opt_in) {
                    {"backend", be->name()},
                    {"device", be->device_meta()},
                    {"protocol", {{"warmup", opt.warmup}, {"repeat", opt.repeat}, {"statistic", "median, 95% CI by order statistics (Le Boudec)"}}}};
-    out["build"] = nlohmann::json::array();
-    out["trace"] = nlohmann::json::array();
+    out["build"] = nlohmann::ordered_json::array();
+    out["trace"] = nlohmann::ordered_json::array();
 
     for (const std::string& spec : opt.scenes) {
         progress("loading " + spec);
@@ -193,7 +193,7 @@ nlohmann::json run(const Options& opt_in) {
                                 totals.push_back(br.total_ms);
                                 bs = br.bvh;
                             }
-                            nlohmann::json stages = nlohmann::json::object();
+                            nlohmann::ordered_json stages = nlohmann::ordered_json::object();
                             for (size_t k = 0; k < stage_names.size(); ++k) stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
                             const Summary tot = summarize(totals);
                             out["build"].push_back({{"scene", s.name}, {"triangles", tris}, {"builder", b},
@@ -205,10 +205,10 @@ nlohmann::json run(const Options& opt_in) {
                         }
         if (opt.build_only) continue;
 
-        // Traversal: the first builder's tree; all views summed per measurement.
+        // Traversal on each builder's tree (SAH trees come from the CPU); all views summed.
+        for (const auto& trace_builder : opt.builders) {
         BuildConfig cfg;
-        cfg.builder = parse_builder(opt.builders.front());
-        if (gpu && cfg.builder == Builder::sah) cfg.builder = Builder::lbvh;
+        cfg.builder = parse_builder(trace_builder);
         cfg.max_leaf_size = opt.leaf_size;
         be->build(s, cfg);
         const int w = opt.width ? opt.width : (gpu ? s.width : 256);
@@ -250,6 +250,7 @@ nlohmann::json run(const Options& opt_in) {
                                             {"checksum", fmt::format("{:016x}", checksum)}});
                 }
         }
+        }
     }
     if (!opt.json_path.empty()) {
         std::ofstream f(opt.json_path);
@@ -260,7 +261,7 @@ nlohmann::json run(const Options& opt_in) {
     return out;
 }
 
-void print_table(const nlohmann::json& r) {
+void print_table(const nlohmann::ordered_json& r) {
     const auto& d = r["meta"]["device"];
     fmt::print("grove bench on {} ({})\n", d.value("name", "?"), r["meta"].value("backend", "?"));
     if (!r["build"].empty()) {
@@ -277,12 +278,13 @@ void print_table(const nlohmann::json& r) {
         }
     }
     if (!r["trace"].empty()) {
-        fmt::print("\n{:<22} {:<8} {:<22} {:<6} {:>11} {:>10} {:>21} {:>6}\n", "scene", "rays", "kernel", "mode", "count",
-                   "Mrays/s", "95% CI", "hit");
+        fmt::print("\n{:<22} {:<8} {:<5} {:<22} {:<6} {:>11} {:>10} {:>21} {:>6}\n", "scene", "rays", "tree", "kernel",
+                   "mode", "count", "Mrays/s", "95% CI", "hit");
         for (const auto& t : r["trace"]) {
             const auto& m = t["mrays_per_s"];
-            fmt::print("{:<22} {:<8} {:<22} {:<6} {:>11} {:>10.1f} {:>21} {:>6.3f}\n", t["scene"].get<std::string>(),
-                       t["ray_type"].get<std::string>(), t["kernel"].get<std::string>(), t["mode"].get<std::string>(),
+            fmt::print("{:<22} {:<8} {:<5} {:<22} {:<6} {:>11} {:>10.1f} {:>21} {:>6.3f}\n", t["scene"].get<std::string>(),
+                       t["ray_type"].get<std::string>(), t["builder"].get<std::string>(), t["kernel"].get<std::string>(),
+                       t["mode"].get<std::string>(),
                        t["rays"].get<int64_t>(), m["median"].get<double>(),
                        fmt::format("[{:.1f}, {:.1f}]", m["ci_low"].get<double>(), m["ci_high"].get<double>()),
                        t["hit_fraction"].get<double>());

@@ -31,16 +31,16 @@ struct Options {
 struct Summary {
     double median = 0, ci_low = 0, ci_high = 0;
     int n = 0;
-    bool ci_exact = true;  // false when n is too small for the order-statistic CI (then min..max)
+    bool ci_exact = true;  // false when n <= 7, too small for the order-statistic CI (then min..max)
     std::vector<double> samples;
 };
 
 // Le Boudec's distribution-free CI of the median: 1-based ranks
 // floor((n - 1.96 sqrt(n)) / 2) and ceil(1 + (n + 1.96 sqrt(n)) / 2).
 Summary summarize(std::vector<double> samples);
-nlohmann::json to_json(const Summary& s);
+nlohmann::ordered_json to_json(const Summary& s);
 
-nlohmann::json run(const Options& opt);
-void print_table(const nlohmann::json& results);
+nlohmann::ordered_json run(const Options& opt);
+void print_table(const nlohmann::ordered_json& results);
 
 }  // namespace grove::bench

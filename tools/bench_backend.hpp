@@ -21,7 +21,7 @@ class Backend {
 public:
     virtual ~Backend() = default;
     virtual std::string name() const = 0;
-    virtual nlohmann::json device_meta() const = 0;
+    virtual nlohmann::ordered_json device_meta() const = 0;
     virtual BuildResult build(const Scene& s, const BuildConfig& cfg) = 0;  // keeps the tree for tracing
     virtual std::vector<std::string> kernels() const = 0;
     virtual void prepare_rays(const Scene& s, const CameraFrame& cam, RayType type, uint32_t view, int samples) = 0;
@@ -29,7 +29,7 @@ public:
     // The trace alone; `fresh` flushes the L2 first (outside the timed region).
     virtual double trace_ms(const std::string& kernel, bool any_hit, bool fresh) = 0;
     virtual std::vector<Hit> hits() const = 0;
-    virtual nlohmann::json launch_meta(const std::string& /*kernel*/) const { return nlohmann::json::object(); }
+    virtual nlohmann::ordered_json launch_meta(const std::string& /*kernel*/) const { return nlohmann::ordered_json::object(); }
 };
 
 std::unique_ptr<Backend> make_cuda_backend();  // throws without CUDA

@@ -25,7 +25,7 @@ public:
         cudaStreamDestroy(stream_);
     }
     std::string name() const override { return "cuda"; }
-    nlohmann::json device_meta() const override {
+    nlohmann::ordered_json device_meta() const override {
         return {{"name", info_.name},
                 {"kind", "cuda"},
                 {"sm_count", info_.sm_count},
@@ -97,7 +97,7 @@ public:
         if (n_) GROVE_CUDA_CHECK(cudaMemcpy(h.data(), hits_.data(), sizeof(Hit) * n_, cudaMemcpyDeviceToHost));
         return h;
     }
-    nlohmann::json launch_meta(const std::string&) const override {
+    nlohmann::ordered_json launch_meta(const std::string&) const override {
         return {{"kernel", last_launch_.kernel}, {"block_size", last_launch_.block_size}, {"grid_size", last_launch_.grid_size}};
     }
 

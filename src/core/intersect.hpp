@@ -76,16 +76,19 @@ GROVE_HD RayTriPre make_ray_tri_pre(const Ray& r) {
 // v1 (u) and v2 (v). Degenerate triangles (det == 0) are never hit. Both faces count.
 GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, Vec3 v2, float tmin,
                            float tmax, float& t_out, float& u_out, float& v_out) {
-    const Vec3 a = v0 - r.org, b = v1 - r.org, c = v2 - r.org;
-    const float ax = get(a, p.kx) - p.sx * get(a, p.kz);
-    const float ay = get(a, p.ky) - p.sy * get(a, p.kz);
-    const float bx = get(b, p.kx) - p.sx * get(b, p.kz);
-    const float by = get(b, p.ky) - p.sy * get(b, p.kz);
-    const float cx = get(c, p.kx) - p.sx * get(c, p.kz);
-    const float cy = get(c, p.ky) - p.sy * get(c, p.kz);
-    float U = cx * by - cy * bx;
-    float V = ax * cy - ay * cx;
-    float W = bx * ay - by * ax;
+    // Watertightness needs every backend to evaluate the shear and the edge functions the
+    // same way: a fused multiply-add on one side of a shared edge and not on the other would
+    // let a ray slip between two triangles. So these use explicitly rounded operations.
+    const Vec3 a = sub_rn(v0, r.org), b = sub_rn(v1, r.org), c = sub_rn(v2, r.org);
+    const float ax = sub_rn(get(a, p.kx), mul_rn(p.sx, get(a, p.kz)));
+    const float ay = sub_rn(get(a, p.ky), mul_rn(p.sy, get(a, p.kz)));
+    const float bx = sub_rn(get(b, p.kx), mul_rn(p.sx, get(b, p.kz)));
+    const float by = sub_rn(get(b, p.ky), mul_rn(p.sy, get(b, p.kz)));
+    const float cx = sub_rn(get(c, p.kx), mul_rn(p.sx, get(c, p.kz)));
+    const float cy = sub_rn(get(c, p.ky), mul_rn(p.sy, get(c, p.kz)));
+    float U = sub_rn(mul_rn(cx, by), mul_rn(cy, bx));
+    float V = sub_rn(mul_rn(ax, cy), mul_rn(ay, cx));
+    float W = sub_rn(mul_rn(bx, ay), mul_rn(by, ax));
     if (U == 0.0f || V == 0.0f || W == 0.0f) {
         // Exact enough in double: the products of floats are exact, so the sign is right.
         U = static_cast<float>(static_cast<double>(cx) * by - static_cast<double>(cy) * bx);

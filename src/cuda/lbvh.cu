@@ -112,6 +112,20 @@ __global__ void bottom_up_kernel(MeshView m, const uint32_t* ids, int n, int max
 // loop iterations, so all of them reach each __syncthreads() (partial chunks included).
 constexpr int shared_block = 256;
 
+__device__ __forceinline__ void store_box_relaxed(Aabb& dst, const Aabb& b) {
+    float* d = &dst.lo.x;
+    const float v[6] = {b.lo.x, b.lo.y, b.lo.z, b.hi.x, b.hi.y, b.hi.z};
+    for (int k = 0; k < 6; ++k)
+        ::cuda::atomic_ref<float, ::cuda::thread_scope_block>(d[k]).store(v[k], ::cuda::memory_order_relaxed);
+}
+__device__ __forceinline__ Aabb load_box_relaxed(Aabb& src) {
+    float* s = &src.lo.x;
+    float v[6];
+    for (int k = 0; k < 6; ++k)
+        v[k] = ::cuda::atomic_ref<float, ::cuda::thread_scope_block>(s[k]).load(::cuda::memory_order_relaxed);
+    return {{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
+}
+
 __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView m, const uint32_t* ids, int n,
                                                                         int max_leaf, KarrasArrays k, BvhNode* out,
                                                                         PackedTri* tris) {
@@ -135,11 +149,13 @@ __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView
                 const bool local = first >= lo && last <= hi;
                 Aabb other;
                 if (local) {
+                    // The box goes through relaxed atomics: the counter's acq_rel orders them,
+                    // and racecheck (which does not follow atomics) sees no plain race.
                     const int sl = node - lo;
-                    s_box[2 * sl + side] = box;
+                    store_box_relaxed(s_box[2 * sl + side], box);
                     ::cuda::atomic_ref<int32_t, ::cuda::thread_scope_block> c(s_visits[sl]);
                     if (c.fetch_add(1, ::cuda::memory_order_acq_rel) == 0) break;
-                    other = s_box[2 * sl + 1 - side];
+                    other = load_box_relaxed(s_box[2 * sl + 1 - side]);
                 } else {
                     k.slot_box[2 * node + side] = box;
                     if (atomic_visit(&k.visits[node]) == 0) break;
