@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <ctime>
 #include <fstream>
 #include <thread>
@@ -57,6 +58,21 @@ std::string run_command(const std::string& cmd) {
     }
     while (!out.empty() && (out.back() == '\n' || out.back() == '\r')) out.pop_back();
     return out;
+}
+
+// The commit: from git when the tree is a checkout, else from $GROVE_COMMIT (the device
+// machine gets a copy of the tree without .git; scripts/gpu-check sets it from .grove-commit).
+std::string source_commit() {
+    const std::string g = run_command("git -C '" GROVE_SOURCE_DIR "' rev-parse HEAD 2>/dev/null");
+    if (g.size() == 40) return g;
+    const char* e = std::getenv("GROVE_COMMIT");
+    return e ? e : "unknown";
+}
+bool source_dirty() {
+    if (run_command("git -C '" GROVE_SOURCE_DIR "' rev-parse HEAD 2>/dev/null").size() == 40)
+        return !run_command("git -C '" GROVE_SOURCE_DIR "' status --porcelain -uno 2>/dev/null").empty();
+    const char* e = std::getenv("GROVE_DIRTY");
+    return e && std::string(e) == "1";
 }
 
 std::string utc_now() {
@@ -147,8 +163,8 @@ nlohmann::ordered_json run(const Options& opt_in) {
     out["schema_version"] = 1;
     out["meta"] = {{"tool", "grove"},
                    {"tool_version", version()},
-                   {"commit", run_command("git -C '" GROVE_SOURCE_DIR "' rev-parse HEAD 2>/dev/null")},
-                   {"dirty", !run_command("git -C '" GROVE_SOURCE_DIR "' status --porcelain -uno 2>/dev/null").empty()},
+                   {"commit", source_commit()},
+                   {"dirty", source_dirty()},
                    {"date", utc_now()},
                    {"host", run_command("hostname")},
                    {"backend", be->name()},

@@ -1,5 +1,7 @@
 // The CUDA backend of `grove bench`: device-resident mesh, tree and rays; CUDA events
 // around the build stages and around the trace launch alone.
+#include <cstdlib>
+
 #include <fmt/core.h>
 
 #include "grove/cuda.hpp"
@@ -36,6 +38,7 @@ public:
                 {"l2_bytes", info_.l2_bytes},
                 {"global_bytes", info_.global_bytes},
                 {"copy_bandwidth_gb_per_s", bandwidth_ / 1e9},
+                {"driver", std::getenv("GROVE_DRIVER") ? std::getenv("GROVE_DRIVER") : ""},
                 {"driver_version", info_.driver_version},
                 {"cuda_runtime_version", info_.runtime_version}};
     }
