@@ -4,6 +4,8 @@ project(grove VERSION 0.1.0 LANGUAGES CXX)
 set(GROVE_CUDA AUTO CACHE STRING "Build the CUDA backend: AUTO (when nvcc is found), ON or OFF")
 set_property(CACHE GROVE_CUDA PROPERTY STRINGS AUTO ON OFF)
 option(GROVE_TESTS "Build the tests" ON)
+set(GROVE_PYTHON python3 CACHE STRING
+  "Python with numpy, scipy, matplotlib, pytest and jsonschema: the study tests and grove report")
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -42,6 +44,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(tinyobjloader REQUIRED)
 find_package(LibLZMA REQUIRED)
+find_package(tomlplusplus REQUIRED)  # study files (grove bench --study)
 # Debian's libstb-dev: headers under stb/ and the implementations in libstb.
 find_path(STB_INCLUDE_DIR stb/stb_image_write.h REQUIRED)
 find_library(STB_LIBRARY NAMES stb PATH_SUFFIXES x86_64-linux-gnu aarch64-linux-gnu REQUIRED)
@@ -92,17 +95,26 @@ else()
   target_compile_definitions(grove PUBLIC GROVE_WITH_CUDA=0)
 endif()
 
-add_executable(grove_cli tools/grove.cpp tools/bench.cpp)
+add_executable(grove_cli tools/grove.cpp tools/bench.cpp tools/study.cpp)
 if(GROVE_HAVE_CUDA)
   target_sources(grove_cli PRIVATE tools/bench_cuda.cpp)
 else()
   target_sources(grove_cli PRIVATE tools/bench_nocuda.cpp)
 endif()
 set_target_properties(grove_cli PROPERTIES OUTPUT_NAME grove)
-target_link_libraries(grove_cli PRIVATE grove fmt::fmt nlohmann_json::nlohmann_json CLI11::CLI11)
+target_link_libraries(grove_cli PRIVATE grove fmt::fmt nlohmann_json::nlohmann_json CLI11::CLI11
+  tomlplusplus::tomlplusplus)
+target_compile_definitions(grove_cli PRIVATE GROVE_PYTHON_DEFAULT="${GROVE_PYTHON}")
 target_compile_options(grove_cli PRIVATE ${GROVE_HOST_FLAGS})
 
 if(GROVE_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+# The Python package grove (python/): pip install . turns the module on through pyproject.toml;
+# a normal build takes -DGROVE_PYTHON_MODULE=ON (make test does, against .venv).
+option(GROVE_PYTHON_MODULE "Build the Python module grove._grove (needs nanobind)" OFF)
+if(GROVE_PYTHON_MODULE)
+  add_subdirectory(python)
 endif()

@@ -2,30 +2,43 @@
 #   make run   - installs what it needs, builds, renders an AO image of the embedded scene and
 #                prints the benchmark table (CUDA when a GPU is present, else the CPU backend)
 #   make test  - installs what it needs, builds, runs every test
+#   make deps  - only the installs: Debian packages, then the Python venv (.venv) for the study tools
 BUILD ?= build
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 APT_PACKAGES = cmake ninja-build g++ pkg-config libtbb-dev libfmt-dev nlohmann-json3-dev libcli11-dev \
-               libtinyobjloader-dev libstb-dev liblzma-dev libgtest-dev python3 python3-venv
+               libtinyobjloader-dev libstb-dev liblzma-dev libgtest-dev libtomlplusplus-dev python3 python3-venv
 SUDO = $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+# The study tools (bench/grove_study: statistics, results checker, report) and their tests.
+PYTHON ?= python3
+VENV = $(CURDIR)/.venv
+PY_PACKAGES = numpy scipy matplotlib pytest jsonschema
 
-.PHONY: deps build run test bench clean
+.PHONY: deps apt-deps python-deps build run test bench clean
 
-deps:
+deps: apt-deps python-deps
+
+apt-deps:
 	@missing=""; for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then echo "installing:$$missing"; \
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; fi
 
-$(BUILD)/build.ninja:
-	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release
+python-deps: apt-deps
+	@if ! $(VENV)/bin/python3 -c "import numpy, scipy, matplotlib, pytest, jsonschema" 2>/dev/null; then \
+	  echo "python: installing $(PY_PACKAGES) into $(VENV)"; \
+	  $(PYTHON) -m venv $(VENV) && \
+	  $(VENV)/bin/python3 -m pip install -q --disable-pip-version-check $(PY_PACKAGES); fi
 
-build: deps $(BUILD)/build.ninja
+$(BUILD)/build.ninja:
+	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release -DGROVE_PYTHON=$(VENV)/bin/python3
+
+build: apt-deps $(BUILD)/build.ninja
 	ninja -C $(BUILD) -j$(JOBS)
 
 run: build
 	./$(BUILD)/grove render --mode ao --view 0 -o grove-ao.png
 	./$(BUILD)/grove bench --json grove-bench.json
 
-test: build
+test: python-deps build
 	cd $(BUILD) && ctest --output-on-failure -j$(JOBS)
 
 clean:

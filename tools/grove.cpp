@@ -1,5 +1,11 @@
-// The grove command line: info, build, render, trace, bench.
+// The grove command line: info, build, render, trace, bench, report.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <iostream>
 
@@ -9,6 +15,11 @@
 #include "grove/grove.hpp"
 #include "grove/io.hpp"
 #include "tools/bench.hpp"
+#include "tools/study.hpp"
+
+#ifndef GROVE_PYTHON_DEFAULT
+#define GROVE_PYTHON_DEFAULT "python3"
+#endif
 
 using namespace grove;
 
@@ -53,6 +64,39 @@ void print_build(const Accel& a, int64_t tris) {
     for (size_t k = 1; k < st.bvh.leaf_size_histogram.size(); ++k)
         if (st.bvh.leaf_size_histogram[k]) fmt::print(" {}:{}", k, st.bvh.leaf_size_histogram[k]);
     fmt::print("\n");
+}
+
+// `grove report`: the figures and index.html come from bench/grove_study (Python). Runs
+// $GROVE_PYTHON (else the interpreter CMake was given) with PYTHONPATH=<source>/bench and passes
+// its exit code on.
+int cmd_report(const std::vector<std::string>& inputs, const std::string& out_dir, const std::string& title) {
+    const char* env_py = std::getenv("GROVE_PYTHON");
+    const std::string python = env_py && *env_py ? env_py : GROVE_PYTHON_DEFAULT;
+    std::vector<std::string> args = {python, "-m", "grove_study.report"};
+    args.insert(args.end(), inputs.begin(), inputs.end());
+    args.insert(args.end(), {"-o", out_dir});
+    if (!title.empty()) args.insert(args.end(), {"--title", title});
+    std::string path = GROVE_SOURCE_DIR "/bench";
+    if (const char* pp = std::getenv("PYTHONPATH"); pp && *pp) path += std::string(":") + pp;
+    std::fflush(stdout);
+    std::fflush(stderr);
+    const pid_t pid = fork();
+    if (pid < 0) throw Error(std::string("grove report: fork failed: ") + std::strerror(errno));
+    if (pid == 0) {
+        setenv("PYTHONPATH", path.c_str(), 1);
+        std::vector<char*> argv;
+        for (auto& a : args) argv.push_back(a.data());
+        argv.push_back(nullptr);
+        execvp(argv[0], argv.data());
+        fmt::print(stderr, "grove: error: cannot run '{}': {} (set GROVE_PYTHON)\n", python, std::strerror(errno));
+        _exit(127);
+    }
+    int status = 0;
+    while (waitpid(pid, &status, 0) < 0)
+        if (errno != EINTR) throw Error(std::string("grove report: waitpid failed: ") + std::strerror(errno));
+    if (WIFEXITED(status)) return WEXITSTATUS(status);
+    fmt::print(stderr, "grove: error: {} was killed by signal {}\n", python, WTERMSIG(status));
+    return 1;
 }
 
 }  // namespace
@@ -124,6 +168,21 @@ int main(int argc, char** argv) {
     bch->add_flag("--build-only", bo.build_only, "only build timings");
     bch->add_flag("--trace-only", bo.trace_only, "only trace timings");
     bch->add_option("--json", bo.json_path, "write the results file here");
+    std::string study_path;
+    std::vector<std::string> study_parts;
+    bool dry_run = false;
+    bch->add_option("--study", study_path,
+                    "run a study file (.toml or .json); --device, --warmup, --repeat, --views, --width, --height "
+                    "and --spp override every part");
+    bch->add_option("--part", study_parts, "with --study: run only these parts")->delimiter(',');
+    bch->add_flag("--dry-run", dry_run, "with --study: check the study and print its parts, run nothing");
+
+    std::vector<std::string> report_inputs;
+    std::string report_dir = "report", report_title;
+    auto* rep = app.add_subcommand("report", "Make a study's figures and index.html from results files (Python)");
+    rep->add_option("results", report_inputs, "results files written by grove bench")->required();
+    rep->add_option("-o,--output", report_dir, "output folder");
+    rep->add_option("--title", report_title, "report title");
 
     try {
         app.parse(argc, argv);
@@ -174,11 +233,47 @@ int main(int argc, char** argv) {
             fmt::print("traced {} rays, {} hit -> {}\n", rays.size(), hit, hits_path);
             return 0;
         }
+        if (*bch && !study_path.empty()) {
+            // A study sets everything a part measures; only the protocol may be overridden here.
+            for (const char* name : {"scenes", "--builder", "--variant", "--bits", "--kernel", "--rays", "--mode",
+                                     "--blocks", "--leaf-size", "--build-only", "--trace-only"})
+                if (bch->count(name)) {
+                    fmt::print(stderr, "grove: error: {} cannot be combined with --study (set it in the study)\n",
+                               name);
+                    return 2;
+                }
+            study::Study st = study::load(study_path);
+            study::Overrides ov;
+            if (bch->count("--device")) ov.device = bo.device;
+            if (bch->count("--warmup")) ov.warmup = bo.warmup;
+            if (bch->count("--repeat")) ov.repeat = bo.repeat;
+            if (bch->count("--views")) ov.max_views = bo.max_views;
+            if (bch->count("--width")) ov.width = bo.width;
+            if (bch->count("--height")) ov.height = bo.height;
+            if (bch->count("--spp")) ov.samples = bo.samples;
+            study::select(st, ov, study_parts);
+            if (dry_run) {
+                nlohmann::ordered_json d = {{"name", st.name}, {"file", st.file}, {"description", st.description},
+                                            {"parts", nlohmann::ordered_json::array()}};
+                for (const auto& p : st.parts) d["parts"].push_back(study::describe(p));
+                fmt::print("{}\n", d.dump(2));
+                return 0;
+            }
+            const std::string path = bo.json_path.empty() ? study::default_results_path(st) : bo.json_path;
+            const auto results = study::run(st, path);
+            bench::print_table(results);
+            return 0;
+        }
         if (*bch) {
+            if (!study_parts.empty() || dry_run) {
+                fmt::print(stderr, "grove: error: --part and --dry-run need --study\n");
+                return 2;
+            }
             const auto results = bench::run(bo);
             bench::print_table(results);
             return 0;
         }
+        if (*rep) return cmd_report(report_inputs, report_dir, report_title);
     } catch (const grove::Error& e) {
         fmt::print(stderr, "grove: error: {}\n", e.what());
         return 1;

@@ -60,7 +60,8 @@ std::vector<std::string> standard_scene_names() {
     std::vector<std::string> names;
     const auto dir = find_standard_scenes();
     if (!dir) return names;
-    for (const auto& [name, _] : read_views(*dir).at("scenes").items()) names.push_back(name);
+    const nlohmann::json views = read_views(*dir);  // keep it alive while iterating
+    for (const auto& [name, _] : views.at("scenes").items()) names.push_back(name);
     return names;
 }
 

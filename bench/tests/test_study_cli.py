@@ -1,0 +1,83 @@
+"""`grove bench --study`: bad study files are errors naming the key; the shipped studies parse."""
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+from conftest import BENCH, ROOT
+from grove_study import check
+
+
+def run(grove_bin, *args, cwd=None):
+    return subprocess.run([grove_bin, "bench", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+@pytest.mark.parametrize("body, key", [
+    ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nblokcs = [1, 2]\n', "parts[0].blokcs"),
+    ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nkey_bits = [30, 31]\n', "parts[0].key_bits"),
+    ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nrepeat = 0\n', "parts[0].repeat"),
+    ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nrepeat = "5"\n', "parts[0].repeat"),
+    ('name = "x"\n[[parts]]\nscenes = ["soup:lots"]\n', "parts[0].scenes"),
+    ('name = "x"\n[[parts]]\nscenes = ["no_such_scene_or_file"]\n', "parts[0].scenes"),
+    ('name = "x"\n[[parts]]\nmodes = ["warm"]\n', "parts[0].modes"),
+    ('name = "x"\n[[parts]]\nbuild_only = true\ntrace_only = true\n', "parts[0]"),
+    ('name = "x"\n[defaults]\nwidht = 5\n[[parts]]\n', "defaults.widht"),
+    ('name = "x"\nfrobnicate = 1\n[[parts]]\n', "frobnicate"),
+    ('name = "x"\n', "parts"),
+    ('name = "x"\n[[parts]]\nname = "a"\n[[parts]]\nname = "a"\n', "parts[1].name"),
+    ('name = "x"\n[[parts]]\ndevice = "cpu"\nscenes = ["soup:100"]\nkernels = ["nope"]\n', "parts[0].kernels"),
+    ('name = "x"\n[[parts]\n', "line 2"),
+])
+def test_bad_study_names_the_key(grove_bin, tmp_path, body, key):
+    p = tmp_path / "bad.toml"
+    p.write_text(body)
+    r = run(grove_bin, "--study", str(p), "--json", str(tmp_path / "out.json"))
+    assert r.returncode == 1, r.stderr
+    assert key in r.stderr and "error" in r.stderr
+    assert not (tmp_path / "out.json").exists()
+
+
+def test_json_study_and_overrides(grove_bin, tmp_path):
+    study = {"name": "tiny", "defaults": {"device": "cpu", "warmup": 0, "repeat": 9},
+             "parts": [{"name": "b", "scenes": "soup:500", "build_only": True},
+                       {"name": "t", "scenes": ["soup:500"], "kernels": ["stack"], "ray_types": "primary",
+                        "views": 1, "width": 16, "height": 8, "trace_only": True}]}
+    p = tmp_path / "tiny.json"
+    p.write_text(json.dumps(study))
+    r = run(grove_bin, "--study", str(p), "--repeat", "3", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "[study] part 1/2 'b'" in r.stderr and "[study] part 2/2 't'" in r.stderr
+    out = tmp_path / "tiny-results.json"  # the default name
+    assert check.check_file(out) == []
+    doc = json.loads(out.read_text())
+    assert doc["meta"]["study"]["name"] == "tiny" and doc["meta"]["study"]["complete"]
+    assert [p["protocol"]["repeat"] for p in doc["meta"]["study"]["parts"]] == [3, 3]
+    assert doc["meta"]["protocol"]["repeat"] == 3
+    assert [r["part"] for r in doc["build"]] == ["b"] and [r["part"] for r in doc["trace"]] == ["t"]
+    assert doc["trace"][0]["mrays_per_s"]["n"] == 3
+
+
+def test_part_selection_and_usage_errors(grove_bin, tmp_path):
+    quick = str(BENCH / "studies" / "quick.toml")
+    r = run(grove_bin, "--study", quick, "--part", "trace", "--dry-run")
+    assert r.returncode == 0, r.stderr
+    assert [p["name"] for p in json.loads(r.stdout)["parts"]] == ["trace"]
+    assert run(grove_bin, "--study", quick, "--part", "nope").returncode == 1
+    assert run(grove_bin, "--study", quick, "--builder", "sah").returncode == 2
+    assert run(grove_bin, "--dry-run").returncode == 2
+
+
+def test_seed_study_parses(grove_bin):
+    r = run(grove_bin, "--study", str(BENCH / "studies" / "seed.toml"), "--dry-run", cwd=ROOT)
+    if r.returncode != 0 and "standard scene folder" in r.stderr:
+        pytest.skip("no standard scene folder here")
+    assert r.returncode == 0, r.stderr
+    parts = {p["name"]: p for p in json.loads(r.stdout)["parts"]}
+    assert len(parts["stages"]["scenes"]) >= 10 and "san_miguel" in parts["stages"]["scenes"]
+    assert parts["scaling"]["blocks"] == [2 ** k for k in range(12)]
+    assert all(p["device"] == "cuda" for p in parts.values())
+    assert parts["throughput"]["repeat"] == 10
+    kernel_scenes = {s for p in parts.values() if p["kernels"] == ["all"] for s in p["scenes"]}
+    assert kernel_scenes == set(parts["stages"]["scenes"])
