@@ -96,18 +96,20 @@ GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, V
         W = static_cast<float>(static_cast<double>(bx) * ay - static_cast<double>(by) * ax);
     }
     if ((U < 0.0f || V < 0.0f || W < 0.0f) && (U > 0.0f || V > 0.0f || W > 0.0f)) return false;
-    const float det = U + V + W;
+    const float det = add_rn(add_rn(U, V), W);
     if (det == 0.0f) return false;
-    const float az = p.sz * get(a, p.kz);
-    const float bz = p.sz * get(b, p.kz);
-    const float cz = p.sz * get(c, p.kz);
-    const float T = U * az + V * bz + W * cz;
-    const float inv_det = 1.0f / det;
-    const float t = T * inv_det;
+    // The distance too: T sums terms of either sign, so a contraction would move t by more
+    // than an ulp on slivers; with rounded operations every backend returns the same t.
+    const float az = mul_rn(p.sz, get(a, p.kz));
+    const float bz = mul_rn(p.sz, get(b, p.kz));
+    const float cz = mul_rn(p.sz, get(c, p.kz));
+    const float T = add_rn(add_rn(mul_rn(U, az), mul_rn(V, bz)), mul_rn(W, cz));
+    const float inv_det = div_rn(1.0f, det);
+    const float t = mul_rn(T, inv_det);
     if (!(t >= tmin && t <= tmax)) return false;
     t_out = t;
-    u_out = V * inv_det;
-    v_out = W * inv_det;
+    u_out = mul_rn(V, inv_det);
+    v_out = mul_rn(W, inv_det);
     return true;
 }
 

@@ -67,8 +67,19 @@ GROVE_HD Vec3 operator+(Vec3 a, Vec3 b) { return {a.x + b.x, a.y + b.y, a.z + b.
 GROVE_HD Vec3 operator-(Vec3 a, Vec3 b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
 GROVE_HD Vec3 operator*(Vec3 a, float s) { return {a.x * s, a.y * s, a.z * s}; }
 GROVE_HD Vec3 operator*(float s, Vec3 a) { return {a.x * s, a.y * s, a.z * s}; }
-GROVE_HD Vec3 vmin(Vec3 a, Vec3 b) { return {min_f(a.x, b.x), min_f(a.y, b.y), min_f(a.z, b.z)}; }
-GROVE_HD Vec3 vmax(Vec3 a, Vec3 b) { return {max_f(a.x, b.x), max_f(a.y, b.y), max_f(a.z, b.z)}; }
+// Box bounds must be bit-identical on both backends, signed zeros included (fminf and a host
+// compare disagree on min(+0, -0)), so boxes use an explicit rule: -0 < +0.
+GROVE_HD bool sign_bit(float x) {
+#if GROVE_ON_DEVICE
+    return signbit(x);
+#else
+    return std::signbit(x);
+#endif
+}
+GROVE_HD float min_exact(float a, float b) { return (a < b || (a == b && sign_bit(a))) ? a : b; }
+GROVE_HD float max_exact(float a, float b) { return (a > b || (a == b && !sign_bit(a))) ? a : b; }
+GROVE_HD Vec3 vmin(Vec3 a, Vec3 b) { return {min_exact(a.x, b.x), min_exact(a.y, b.y), min_exact(a.z, b.z)}; }
+GROVE_HD Vec3 vmax(Vec3 a, Vec3 b) { return {max_exact(a.x, b.x), max_exact(a.y, b.y), max_exact(a.z, b.z)}; }
 GROVE_HD float dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 GROVE_HD Vec3 cross(Vec3 a, Vec3 b) {
     return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};

@@ -72,7 +72,7 @@ __global__ void __launch_bounds__(reduce_block) centroid_bounds_kernel(MeshView 
     __shared__ typename Reduce::TempStorage tmp;
     const float v[6] = {acc.lo.x, acc.lo.y, acc.lo.z, -acc.hi.x, -acc.hi.y, -acc.hi.z};
     for (int k = 0; k < 6; ++k) {
-        const float r = Reduce(tmp).Reduce(v[k], ::cuda::minimum<float>{});
+        const float r = Reduce(tmp).Reduce(v[k], [](float a, float b) { return min_exact(a, b); });
         if (threadIdx.x == 0) {
             if (k < 3) atomicMin(&s->bounds[k], float_to_ordered(r));
             else atomicMax(&s->bounds[k], float_to_ordered(-r));
@@ -106,31 +106,17 @@ __global__ void bottom_up_kernel(MeshView m, const uint32_t* ids, int n, int max
 
 // Stage 4 with shared memory (the seed's variant): a block owns a chunk of `block` sorted
 // leaves. A node whose range lies inside the chunk has both children climbed by this block,
-// so its counter and the first child's box live in shared memory; the Karras node index of
+// so its visit counter lives in shared memory; the Karras node index of
 // such a node is inside its range, hence inside the chunk (slot = index - chunk start). Nodes
 // that straddle chunks use the global path. Every thread of a block runs the same number of
 // loop iterations, so all of them reach each __syncthreads() (partial chunks included).
 constexpr int shared_block = 256;
 
-__device__ __forceinline__ void store_box_relaxed(Aabb& dst, const Aabb& b) {
-    float* d = &dst.lo.x;
-    const float v[6] = {b.lo.x, b.lo.y, b.lo.z, b.hi.x, b.hi.y, b.hi.z};
-    for (int k = 0; k < 6; ++k)
-        ::cuda::atomic_ref<float, ::cuda::thread_scope_block>(d[k]).store(v[k], ::cuda::memory_order_relaxed);
-}
-__device__ __forceinline__ Aabb load_box_relaxed(Aabb& src) {
-    float* s = &src.lo.x;
-    float v[6];
-    for (int k = 0; k < 6; ++k)
-        v[k] = ::cuda::atomic_ref<float, ::cuda::thread_scope_block>(s[k]).load(::cuda::memory_order_relaxed);
-    return {{v[0], v[1], v[2]}, {v[3], v[4], v[5]}};
-}
 
 __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView m, const uint32_t* ids, int n,
                                                                         int max_leaf, KarrasArrays k, BvhNode* out,
                                                                         PackedTri* tris) {
     __shared__ int32_t s_visits[shared_block];
-    __shared__ Aabb s_box[2 * shared_block];
     const int64_t chunks = (n + shared_block - 1) / shared_block;
     for (int64_t chunk = blockIdx.x; chunk < chunks; chunk += gridDim.x) {
         const int lo = static_cast<int>(chunk * shared_block);
@@ -149,13 +135,14 @@ __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView
                 const bool local = first >= lo && last <= hi;
                 Aabb other;
                 if (local) {
-                    // The box goes through relaxed atomics: the counter's acq_rel orders them,
-                    // and racecheck (which does not follow atomics) sees no plain race.
-                    const int sl = node - lo;
-                    store_box_relaxed(s_box[2 * sl + side], box);
-                    ::cuda::atomic_ref<int32_t, ::cuda::thread_scope_block> c(s_visits[sl]);
+                    // Block-scope counter in shared memory; the box goes through global memory
+                    // (the same SM's L1), ordered by the counter's block-scope acq_rel. Boxes
+                    // in shared memory were a little faster, but racecheck, which does not
+                    // follow atomics, reports them as hazards.
+                    k.slot_box[2 * node + side] = box;
+                    ::cuda::atomic_ref<int32_t, ::cuda::thread_scope_block> c(s_visits[node - lo]);
                     if (c.fetch_add(1, ::cuda::memory_order_acq_rel) == 0) break;
-                    other = load_box_relaxed(s_box[2 * sl + 1 - side]);
+                    other = k.slot_box[2 * node + 1 - side];
                 } else {
                     k.slot_box[2 * node + side] = box;
                     if (atomic_visit(&k.visits[node]) == 0) break;
