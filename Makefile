@@ -6,12 +6,16 @@
 BUILD ?= build
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 APT_PACKAGES = cmake ninja-build g++ pkg-config libtbb-dev libfmt-dev nlohmann-json3-dev libcli11-dev \
-               libtinyobjloader-dev libstb-dev liblzma-dev libgtest-dev libtomlplusplus-dev python3 python3-venv
+               libtinyobjloader-dev libstb-dev liblzma-dev libgtest-dev libtomlplusplus-dev python3 python3-venv \
+               python3-dev
 SUDO = $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-# The study tools (bench/grove_study: statistics, results checker, report) and their tests.
+# The study tools (bench/grove_study: statistics, results checker, report) and their tests, and
+# the Python package (python/: the module grove._grove is built with nanobind against this venv,
+# and its tests use hypothesis).
 PYTHON ?= python3
 VENV = $(CURDIR)/.venv
-PY_PACKAGES = numpy scipy matplotlib pytest jsonschema
+PY_PACKAGES = numpy scipy matplotlib pytest jsonschema nanobind hypothesis
+PY_MODULES = numpy, scipy, matplotlib, pytest, jsonschema, nanobind, hypothesis
 
 .PHONY: deps apt-deps python-deps build run test bench clean
 
@@ -23,13 +27,16 @@ apt-deps:
 	  $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $$missing; fi
 
 python-deps: apt-deps
-	@if ! $(VENV)/bin/python3 -c "import numpy, scipy, matplotlib, pytest, jsonschema" 2>/dev/null; then \
+	@if ! $(VENV)/bin/python3 -c "import $(PY_MODULES)" 2>/dev/null; then \
 	  echo "python: installing $(PY_PACKAGES) into $(VENV)"; \
 	  $(PYTHON) -m venv $(VENV) && \
 	  $(VENV)/bin/python3 -m pip install -q --disable-pip-version-check $(PY_PACKAGES); fi
 
-$(BUILD)/build.ninja:
-	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release -DGROVE_PYTHON=$(VENV)/bin/python3
+# Configured again when this file changes; the venv comes first (nanobind, for grove._grove).
+$(BUILD)/build.ninja: Makefile | python-deps
+	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release -DGROVE_PYTHON=$(VENV)/bin/python3 \
+	  -DGROVE_PYTHON_MODULE=ON
+	@touch $@
 
 build: apt-deps $(BUILD)/build.ninja
 	ninja -C $(BUILD) -j$(JOBS)
