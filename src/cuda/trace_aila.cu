@@ -43,17 +43,19 @@
 #include <cstdint>
 
 #include "src/cuda/trace_common.cuh"
+#include "src/cuda/warp_launch.cuh"
 
 namespace grove::cuda {
 namespace {
 
-constexpr unsigned kFull = 0xffffffffu;
-constexpr int kBlock = 128;           // __launch_bounds__ and the largest block tried
+using warp::fetch_batch;
+using warp::lane_id;
+
+constexpr unsigned kFull = warp::full_mask;
+constexpr int kBlock = warp::max_block;  // __launch_bounds__
 constexpr int kFetchThreshold = 20;   // dynamic fetch below this many busy lanes (Aila: 20)
 constexpr int32_t kSentinel = 0x7fffffff;  // bottom of the stack / terminated
 constexpr int kStackEntries = traversal_stack_size + 1;  // + the sentinel slot
-// Rays per launch, so that ray indices and the int counter stay far from 2^31.
-constexpr int64_t kChunk = int64_t(1) << 30;
 
 struct KParams {
     BvhView bvh;
@@ -131,15 +133,7 @@ __device__ __forceinline__ void speculative_iteration(int32_t& node, int32_t& le
     }
 }
 
-__device__ __forceinline__ int lane_id() { return static_cast<int>(threadIdx.x & 31); }
 
-// A batch of 32 rays for the warp: lane 0 bumps the counter, everyone gets the base. All 32
-// lanes must call it together (it is only called from warp-uniform control flow).
-__device__ __forceinline__ int fetch_batch(int* counter) {
-    int base = 0;
-    if (lane_id() == 0) base = atomicAdd(counter, 32);
-    return __shfl_sync(kFull, base, 0);
-}
 
 // ---- kernels ----
 
@@ -256,46 +250,11 @@ __global__ void __launch_bounds__(kBlock) aila_dynamic_fetch_kernel(KParams p) {
 
 using KernelFn = void (*)(KParams);
 
-struct LaunchCache {
-    int device = -1;
-    int block = 0;
-    int blocks_per_sm = 0;
-};
-
-// Block size and resident blocks per SM from the device, cached per kernel (trace() holds a
-// lock around the launch, so the statics are not raced).
-const LaunchCache& launch_config(KernelFn k, LaunchCache& c, const TraceArgs& a) {
-    int dev = 0;
-    GROVE_CUDA_CHECK(cudaGetDevice(&dev));
-    if (c.device != dev) {
-        const int limit = std::max(32, std::min(kBlock, a.max_threads_per_sm > 0 ? a.max_threads_per_sm : kBlock));
-        int min_grid = 0, block = 0;
-        GROVE_CUDA_CHECK(cudaOccupancyMaxPotentialBlockSize(&min_grid, &block, k, 0, limit));
-        block = std::max(32, block & ~31);  // the warp-uniform loops need whole warps
-        int per_sm = 0;
-        GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
-        c = {dev, block, std::max(1, per_sm)};
-    }
-    return c;
-}
-
 template <class Tag>
 TraceLaunch launch(const TraceArgs& a) {
-    static LaunchCache cache[2];
-    const KernelFn k = a.any_hit ? Tag::template kernel<true> : Tag::template kernel<false>;
-    const LaunchCache& c = launch_config(k, cache[a.any_hit ? 1 : 0], a);
-    int grid = 0;
-    int slot = 0;
-    for (int64_t off = 0; off < a.n; off += kChunk, ++slot) {
-        const int n = static_cast<int>(std::min(kChunk, a.n - off));
-        int* counter = a.counter + (slot & 15);  // trace() zeroed 16 ints
-        if (Tag::persistent && slot >= 16) GROVE_CUDA_CHECK(cudaMemsetAsync(counter, 0, sizeof(int), a.stream));
-        grid = grid_for(n, c.block);
-        if (Tag::persistent) grid = std::min(grid, std::max(1, a.sm_count) * c.blocks_per_sm);
-        k<<<grid, c.block, 0, a.stream>>>(KParams{a.bvh, a.rays + off, a.hits + off, n, counter});
-        GROVE_CUDA_CHECK_LAUNCH(Tag::name);
-    }
-    return {c.block, grid, ""};
+    return warp::launch_chunked<Tag>(a, [&](int64_t off, int n, int* counter) {
+        return KParams{a.bvh, a.rays + off, a.hits + off, n, counter};
+    });
 }
 
 struct WhileWhile {

@@ -48,16 +48,18 @@
 #include <cstdint>
 
 #include "src/cuda/trace_common.cuh"
+#include "src/cuda/warp_launch.cuh"
 
 namespace grove::cuda {
 namespace {
 
-constexpr unsigned kFull = 0xffffffffu;
-constexpr int kBlock = 128;          // __launch_bounds__ and the largest block tried
-constexpr int kFetchThreshold = 20;  // dynamic fetch below this many busy lanes
-constexpr int32_t kDone = 3;         // StacklessCursor::from once stackless_step said done
-constexpr int64_t kChunk = int64_t(1) << 30;  // rays per launch (int indices, int counter)
+using warp::fetch_batch;
+using warp::lane_id;
 
+constexpr unsigned kFull = warp::full_mask;
+constexpr int kBlock = warp::max_block;  // __launch_bounds__
+constexpr int kFetchThreshold = 20;  // dynamic fetch below this many busy lanes
+constexpr int32_t kDone = 3;         
 struct KParams {
     BvhView bvh;
     const Ray* rays;
@@ -92,15 +94,7 @@ struct TriLoaderOf<Src::tex> {
     static __device__ __forceinline__ TexTriLoader make(const KParams& p) { return {p.tri_tex}; }
 };
 
-__device__ __forceinline__ int lane_id() { return static_cast<int>(threadIdx.x & 31); }
 
-// 32 rays for the warp: lane 0 bumps the counter and broadcasts the base. Called by all 32
-// lanes together, from warp-uniform control flow only.
-__device__ __forceinline__ int fetch_batch(int* counter) {
-    int base = 0;
-    if (lane_id() == 0) base = atomicAdd(counter, 32);
-    return __shfl_sync(kFull, base, 0);
-}
 
 // Per-lane state of the speculative kernels. `order` is the ray given to stackless_step: the
 // ray itself, or (ray-independent order) the ray with its direction replaced by the warp's
@@ -266,47 +260,11 @@ __global__ void __launch_bounds__(kBlock) stackless_df_kernel(KParams p) {
 
 using KernelFn = void (*)(KParams);
 
-struct LaunchCache {
-    int device = -1;
-    int block = 0;
-    int blocks_per_sm = 0;
-};
-
-// Block size and resident blocks per SM from the device, cached per kernel (trace() holds a
-// lock around the launch, so the statics are not raced).
-const LaunchCache& launch_config(KernelFn k, LaunchCache& c, const TraceArgs& a) {
-    int dev = 0;
-    GROVE_CUDA_CHECK(cudaGetDevice(&dev));
-    if (c.device != dev) {
-        const int limit = std::max(32, std::min(kBlock, a.max_threads_per_sm > 0 ? a.max_threads_per_sm : kBlock));
-        int min_grid = 0, block = 0;
-        GROVE_CUDA_CHECK(cudaOccupancyMaxPotentialBlockSize(&min_grid, &block, k, 0, limit));
-        block = std::max(32, block & ~31);  // the warp-uniform loops need whole warps
-        int per_sm = 0;
-        GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
-        c = {dev, block, std::max(1, per_sm)};
-    }
-    return c;
-}
-
 template <class Tag>
 TraceLaunch launch(const TraceArgs& a) {
-    static LaunchCache cache[2];
-    const KernelFn k = a.any_hit ? Tag::template kernel<true> : Tag::template kernel<false>;
-    const LaunchCache& c = launch_config(k, cache[a.any_hit ? 1 : 0], a);
-    int grid = 0;
-    int slot = 0;
-    for (int64_t off = 0; off < a.n; off += kChunk, ++slot) {
-        const int n = static_cast<int>(std::min(kChunk, a.n - off));
-        int* counter = a.counter + (slot & 15);  // trace() zeroed 16 ints
-        if (Tag::persistent && slot >= 16) GROVE_CUDA_CHECK(cudaMemsetAsync(counter, 0, sizeof(int), a.stream));
-        grid = grid_for(n, c.block);
-        if (Tag::persistent) grid = std::min(grid, std::max(1, a.sm_count) * c.blocks_per_sm);
-        k<<<grid, c.block, 0, a.stream>>>(
-            KParams{a.bvh, a.rays + off, a.hits + off, n, counter, a.node_tex, a.tri_tex});
-        GROVE_CUDA_CHECK_LAUNCH(Tag::name);
-    }
-    return {c.block, grid, ""};
+    return warp::launch_chunked<Tag>(a, [&](int64_t off, int n, int* counter) {
+        return KParams{a.bvh, a.rays + off, a.hits + off, n, counter, a.node_tex, a.tri_tex};
+    });
 }
 
 struct Np {

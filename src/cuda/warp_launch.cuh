@@ -1,0 +1,71 @@
+// Shared by the warp-level traversal kernels (trace_aila.cu, trace_hapala.cu): warp batch
+// fetching and the launcher (block size from occupancy, persistent grids, 2^30-ray chunks).
+#pragma once
+#include <algorithm>
+#include <cstdint>
+
+#include "src/cuda/trace_common.cuh"
+
+namespace grove::cuda::warp {
+
+constexpr unsigned full_mask = 0xffffffffu;
+constexpr int max_block = 128;                      // __launch_bounds__ and the largest block tried
+constexpr int64_t chunk_rays = int64_t(1) << 30;    // rays per launch (int indices, int counter)
+
+__device__ __forceinline__ int lane_id() { return static_cast<int>(threadIdx.x & 31); }
+
+// 32 rays for the warp: lane 0 bumps the counter and broadcasts the base. Called by all 32
+// lanes together, from warp-uniform control flow only.
+__device__ __forceinline__ int fetch_batch(int* counter) {
+    int base = 0;
+    if (lane_id() == 0) base = atomicAdd(counter, 32);
+    return __shfl_sync(full_mask, base, 0);
+}
+
+struct LaunchCache {
+    int device = -1;
+    int block = 0;
+    int blocks_per_sm = 0;
+};
+
+// Block size and resident blocks per SM from the device, cached per kernel (trace() holds a
+// lock around the launch, so the statics are not raced).
+template <class KernelFn>
+const LaunchCache& launch_config(KernelFn k, LaunchCache& c, const TraceArgs& a) {
+    int dev = 0;
+    GROVE_CUDA_CHECK(cudaGetDevice(&dev));
+    if (c.device != dev) {
+        const int limit =
+            std::max(32, std::min(max_block, a.max_threads_per_sm > 0 ? a.max_threads_per_sm : max_block));
+        int min_grid = 0, block = 0;
+        GROVE_CUDA_CHECK(cudaOccupancyMaxPotentialBlockSize(&min_grid, &block, k, 0, limit));
+        block = std::max(32, block & ~31);  // the warp-uniform loops need whole warps
+        int per_sm = 0;
+        GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
+        c = {dev, block, std::max(1, per_sm)};
+    }
+    return c;
+}
+
+// Launches Tag::kernel<any_hit> over the rays in chunks; make(off, n, counter) builds the
+// kernel's parameters for a chunk. Persistent kernels get SMs x resident blocks.
+template <class Tag, class MakeParams>
+TraceLaunch launch_chunked(const TraceArgs& a, MakeParams make) {
+    static LaunchCache cache[2];
+    const auto k = a.any_hit ? Tag::template kernel<true> : Tag::template kernel<false>;
+    const LaunchCache& c = launch_config(k, cache[a.any_hit ? 1 : 0], a);
+    int grid = 0;
+    int slot = 0;
+    for (int64_t off = 0; off < a.n; off += chunk_rays, ++slot) {
+        const int n = static_cast<int>(std::min(chunk_rays, a.n - off));
+        int* counter = a.counter + (slot & 15);  // trace() zeroed 16 ints
+        if (Tag::persistent && slot >= 16) GROVE_CUDA_CHECK(cudaMemsetAsync(counter, 0, sizeof(int), a.stream));
+        grid = grid_for(n, c.block);
+        if (Tag::persistent) grid = std::min(grid, std::max(1, a.sm_count) * c.blocks_per_sm);
+        k<<<grid, c.block, 0, a.stream>>>(make(off, n, counter));
+        GROVE_CUDA_CHECK_LAUNCH(Tag::name);
+    }
+    return {c.block, grid, ""};
+}
+
+}  // namespace grove::cuda::warp
