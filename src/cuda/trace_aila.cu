@@ -208,8 +208,6 @@ __global__ void __launch_bounds__(kBlock) aila_dynamic_fetch_kernel(KParams p) {
     const LdgTriLoader lt{p.bvh.tris};
     int32_t stack[kStackEntries];
     stack[0] = kSentinel;
-    const int lane = lane_id();
-    const unsigned lower = (1u << lane) - 1u;
     RayState s{};
     int ray_index = -1;  // the lane's ray, -1 = none
     int32_t node = kSentinel, leaf = 0;
@@ -218,21 +216,13 @@ __global__ void __launch_bounds__(kBlock) aila_dynamic_fetch_kernel(KParams p) {
     for (;;) {
         const unsigned busy = __ballot_sync(kFull, ray_index >= 0);
         if (!exhausted && __popc(busy) < kFetchThreshold) {
-            const unsigned empty = ~busy;
-            const int count = __popc(empty);
-            int base = 0;
-            if (lane == 0) base = atomicAdd(p.counter, count);
-            base = __shfl_sync(kFull, base, 0);
-            exhausted = base + count >= p.n;  // nothing is left after this batch
-            if ((empty >> lane) & 1u) {
-                const int i = base + __popc(empty & lower);
-                if (i < p.n) {
-                    ray_index = i;
-                    init_ray(s, load_ray(p.rays, i));
-                    node = 0;
-                    leaf = 0;
-                    sp = 0;
-                }
+            const int i = warp::fetch_into_empty_lanes(p.counter, p.n, busy, exhausted);
+            if (i >= 0) {
+                ray_index = i;
+                init_ray(s, load_ray(p.rays, i));
+                node = 0;
+                leaf = 0;
+                sp = 0;
             }
         }
         // Ends once no lane holds a ray; then the counter has passed n (an empty warp that

@@ -222,8 +222,6 @@ template <bool AnyHit>
 __global__ void __launch_bounds__(kBlock) stackless_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
-    const int lane = lane_id();
-    const unsigned lower = (1u << lane) - 1u;
     LaneState s{};
     s.c.from = kDone;
     int ray_index = -1;      // the lane's ray, -1 = none
@@ -231,18 +229,10 @@ __global__ void __launch_bounds__(kBlock) stackless_df_kernel(KParams p) {
     for (;;) {
         const unsigned busy = __ballot_sync(kFull, ray_index >= 0);
         if (!exhausted && __popc(busy) < kFetchThreshold) {
-            const unsigned empty = ~busy;
-            const int count = __popc(empty);
-            int base = 0;
-            if (lane == 0) base = atomicAdd(p.counter, count);
-            base = __shfl_sync(kFull, base, 0);
-            exhausted = base + count >= p.n;  // nothing is left after this batch
-            if ((empty >> lane) & 1u) {
-                const int i = base + __popc(empty & lower);
-                if (i < p.n) {
-                    ray_index = i;
-                    init_lane<false>(s, load_ray(p.rays, i), true);
-                }
+            const int i = warp::fetch_into_empty_lanes(p.counter, p.n, busy, exhausted);
+            if (i >= 0) {
+                ray_index = i;
+                init_lane<false>(s, load_ray(p.rays, i), true);
             }
         }
         // Ends once no lane holds a ray; the counter has then passed n (an empty warp that is

@@ -22,6 +22,22 @@ __device__ __forceinline__ int fetch_batch(int* counter) {
     return __shfl_sync(full_mask, base, 0);
 }
 
+// Dynamic fetch (Aila & Laine 2009): the lanes that hold no ray (not in `busy`) take the next
+// rays from the counter, one atomicAdd for the warp; each one's index is base + the number of
+// empty lanes below it. All 32 lanes call it together. Sets `exhausted` (warp-uniform) once
+// the counter has passed n; returns this lane's new ray index, or -1.
+__device__ __forceinline__ int fetch_into_empty_lanes(int* counter, int n, unsigned busy, bool& exhausted) {
+    const unsigned empty = ~busy;
+    const int count = __popc(empty);
+    int base = 0;
+    if (lane_id() == 0) base = atomicAdd(counter, count);
+    base = __shfl_sync(full_mask, base, 0);
+    exhausted = base + count >= n;  // nothing is left after this batch
+    if (!((empty >> lane_id()) & 1u)) return -1;
+    const int i = base + __popc(empty & ((1u << lane_id()) - 1u));
+    return i < n ? i : -1;
+}
+
 struct LaunchCache {
     int device = -1;
     int block = 0;
