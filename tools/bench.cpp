@@ -126,7 +126,6 @@ public:
         }
         hits_.assign(rays_.size(), Hit{});
     }
-    int64_t ray_count() const override { return static_cast<int64_t>(rays_.size()); }
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
         const auto t0 = std::chrono::steady_clock::now();
         trace_cpu(bvh_.view(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit,

@@ -25,7 +25,6 @@ public:
     virtual BuildResult build(const Scene& s, const BuildConfig& cfg) = 0;  // keeps the tree for tracing
     virtual std::vector<std::string> kernels() const = 0;
     virtual void prepare_rays(const Scene& s, const CameraFrame& cam, RayType type, uint32_t view, int samples) = 0;
-    virtual int64_t ray_count() const = 0;
     // The trace alone; `fresh` flushes the L2 first (outside the timed region).
     virtual double trace_ms(const std::string& kernel, bool any_hit, bool fresh) = 0;
     virtual std::vector<Hit> hits() const = 0;

@@ -84,7 +84,6 @@ public:
         hits_.reserve(sizeof(Hit) * std::max<int64_t>(1, n_));
         GROVE_CUDA_CHECK(cudaStreamSynchronize(stream_));
     }
-    int64_t ray_count() const override { return n_; }
     double trace_ms(const std::string& kernel, bool any_hit, bool fresh) override {
         if (fresh) GROVE_CUDA_CHECK(cudaMemsetAsync(flush_.data(), fresh_byte_++, flush_.size(), stream_));
         GROVE_CUDA_CHECK(cudaEventRecord(e0_, stream_));

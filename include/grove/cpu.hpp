@@ -14,11 +14,6 @@ namespace grove {
 // LbvhVariant::fused_apetrei) with the same per-element code as the GPU.
 HostBvh build_bvh_cpu(const MeshView& mesh, const BuildConfig& cfg = {}, BuildStats* stats = nullptr);
 
-// The radix-sort order the LBVH builder uses (sorted Morton keys and primitive ids), exposed
-// for tests that compare backends stage by stage.
-void lbvh_sorted_keys_cpu(const MeshView& mesh, int morton_bits, std::vector<uint64_t>& keys,
-                          std::vector<uint32_t>& ids);
-
 BvhStats compute_bvh_stats(const BvhView& bvh);
 
 // Throws grove::Error if the tree is not a valid BVH over `prim_count` triangles of `mesh`:

@@ -4,7 +4,6 @@
 
 #include <tbb/parallel_reduce.h>
 #include <tbb/parallel_sort.h>
-#include <tbb/parallel_scan.h>
 
 #include "grove/cpu.hpp"
 #include "grove/error.hpp"
@@ -47,12 +46,6 @@ void sort_pairs(std::vector<Key>& keys, std::vector<uint32_t>& ids) {
         keys[i] = pairs[i].first;
         ids[i] = pairs[i].second;
     });
-}
-
-template <class Key>
-void sorted_keys(const MeshView& m, std::vector<Key>& keys, std::vector<uint32_t>& ids) {
-    morton_codes<Key>(m, keys, ids);
-    sort_pairs<Key>(keys, ids);
 }
 
 template <class Key>
@@ -118,20 +111,6 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
 }
 
 }  // namespace
-
-void lbvh_sorted_keys_cpu(const MeshView& mesh, int morton_bits, std::vector<uint64_t>& keys,
-                          std::vector<uint32_t>& ids) {
-    validate_mesh(mesh, "mesh");
-    if (morton_bits == 30) {
-        std::vector<uint32_t> k;
-        sorted_keys<uint32_t>(mesh, k, ids);
-        keys.assign(k.begin(), k.end());
-    } else if (morton_bits == 63) {
-        sorted_keys<uint64_t>(mesh, keys, ids);
-    } else {
-        throw Error("morton_bits must be 30 or 63");
-    }
-}
 
 HostBvh build_lbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats) {
     return cfg.morton_bits == 63 ? build_lbvh<uint64_t>(mesh, cfg, stats) : build_lbvh<uint32_t>(mesh, cfg, stats);
