@@ -4,6 +4,7 @@
 
 #include <cstdlib>
 #include <cstring>
+#include <memory>
 
 #include "grove/cuda.hpp"
 #include "grove/grove.hpp"
@@ -85,6 +86,49 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
             ds.upload(build_bvh_cpu(m.view(), sah));
             check_all_kernels(m, ds.view(), rays, ref, spec + " sah");
         }
+}
+
+// The persistent and dynamic-fetch kernels take work from a global counter: traces on two
+// streams at once (two BVHs, with textures for the T/TE kernels) must not share one.
+TEST(CudaTrace, ConcurrentStreams) {
+    REQUIRE_GPU();
+    struct Job {
+        Mesh m;
+        std::vector<Ray> rays;
+        std::vector<Hit> ref;
+        std::unique_ptr<cuda::DeviceMesh> dm;
+        cuda::DeviceBvh d;
+        cuda::DeviceBuffer dr, dh;
+        cudaStream_t s = nullptr;
+    };
+    std::vector<std::unique_ptr<Job>> jobs;
+    for (uint32_t seed : {31u, 32u}) {
+        auto j = std::make_unique<Job>();
+        j->m = generate_from_spec("terrain:40000:" + std::to_string(seed));
+        j->rays = test::random_rays(j->m, 200000, seed);
+        const Accel a(j->m);
+        j->ref = a.trace(j->rays, false);
+        j->dm = std::make_unique<cuda::DeviceMesh>(j->m.view());
+        cuda::BuildWorkspace ws;
+        cuda::build_lbvh(j->dm->view(), BuildConfig{}, ws, j->d);
+        upload(j->dr, j->rays);
+        j->dh.reserve(sizeof(Hit) * j->rays.size());
+        GROVE_CUDA_CHECK(cudaStreamCreateWithFlags(&j->s, cudaStreamNonBlocking));
+        jobs.push_back(std::move(j));
+    }
+    for (const auto& k : cuda::kernel_names()) {
+        SCOPED_TRACE("kernel " + k);
+        for (int rep = 0; rep < 3; ++rep)
+            for (auto& j : jobs)
+                cuda::trace(j->d.view(), j->dr.as<Ray>(), j->dh.as<Hit>(), static_cast<int64_t>(j->rays.size()),
+                            false, k, j->s);
+        GROVE_CUDA_CHECK(cudaDeviceSynchronize());
+        for (auto& j : jobs) {
+            const auto got = download<Hit>(j->dh, static_cast<int64_t>(j->rays.size()));
+            EXPECT_TRUE(test::same_closest(j->m, j->rays, j->ref, got, 2e-5f, 1e-4f));
+        }
+    }
+    for (auto& j : jobs) GROVE_CUDA_CHECK(cudaStreamDestroy(j->s));
 }
 
 TEST(CudaTrace, RayGenerationIsBitIdentical) {

@@ -1,6 +1,8 @@
 // Kernel selection by name, texture objects for the T/TE variants, and the launch wrapper.
 #include <map>
 #include <mutex>
+#include <tuple>
+#include <utility>
 
 #include "grove/error.hpp"
 #include "src/cuda/trace_common.cuh"
@@ -22,13 +24,6 @@ const char* default_kernel_name() { return kernel_registry().front().name; }
 
 namespace {
 
-struct TexCache {
-    const void* nodes = nullptr;
-    const void* tris = nullptr;
-    int32_t node_count = -1, tri_count = -1;
-    cudaTextureObject_t node_tex = 0, tri_tex = 0;
-};
-
 cudaTextureObject_t make_float4_texture(const void* ptr, size_t texels) {
     cudaResourceDesc rd{};
     rd.resType = cudaResourceTypeLinear;
@@ -42,12 +37,68 @@ cudaTextureObject_t make_float4_texture(const void* ptr, size_t texels) {
     return t;
 }
 
+// Texture objects over one BVH's nodes and triangles (the T/TE kernels).
+struct TexKey {
+    int device;
+    const void* nodes;
+    const void* tris;
+    int32_t node_count, tri_count;
+    bool operator<(const TexKey& o) const {
+        return std::tie(device, nodes, tris, node_count, tri_count) <
+               std::tie(o.device, o.nodes, o.tris, o.node_count, o.tri_count);
+    }
+};
+struct TexPair {
+    cudaTextureObject_t node_tex = 0, tri_tex = 0;
+};
+
+// Launch state shared by all calls. The work counters of the persistent and dynamic-fetch
+// kernels are per (device, stream): traces on different streams may run at once, while calls on
+// one stream are ordered, so the memset of one call never meets the kernel of another.
+// Textures are cached per BVH; a kernel in flight may still read an evicted entry, so eviction
+// (only past kCacheLimit entries) waits for the device first.
 struct Context {
+    static constexpr size_t kCacheLimit = 32;
     std::mutex m;
-    TexCache tex;
-    DeviceBuffer counter;
-    DeviceInfo info;
-    bool have_info = false;
+    std::map<std::pair<int, cudaStream_t>, DeviceBuffer> counters;
+    std::map<TexKey, TexPair> textures;
+    std::map<int, DeviceInfo> info;
+
+    int* counter(int device, cudaStream_t stream) {
+        auto key = std::make_pair(device, stream);
+        auto it = counters.find(key);
+        if (it != counters.end()) return it->second.as<int>();
+        if (counters.size() >= kCacheLimit) {
+            GROVE_CUDA_CHECK(cudaDeviceSynchronize());
+            counters.clear();
+        }
+        DeviceBuffer b;
+        b.reserve(16 * sizeof(int));
+        return counters.emplace(key, std::move(b)).first->second.as<int>();
+    }
+
+    TexPair texture(const TexKey& key) {
+        auto it = textures.find(key);
+        if (it != textures.end()) return it->second;
+        if (textures.size() >= kCacheLimit) {
+            GROVE_CUDA_CHECK(cudaDeviceSynchronize());
+            for (auto& [k, t] : textures) {
+                cudaDestroyTextureObject(t.node_tex);
+                cudaDestroyTextureObject(t.tri_tex);
+            }
+            textures.clear();
+        }
+        TexPair t;
+        t.node_tex = make_float4_texture(key.nodes, 4 * static_cast<size_t>(key.node_count));
+        t.tri_tex = make_float4_texture(key.tris, 3 * static_cast<size_t>(key.tri_count));
+        return textures.emplace(key, t).first->second;
+    }
+
+    const DeviceInfo& device_info_of(int device) {
+        auto it = info.find(device);
+        if (it == info.end()) it = info.emplace(device, device_info()).first;
+        return it->second;
+    }
 };
 Context& context() {
     static Context c;
@@ -78,23 +129,15 @@ TraceLaunch trace(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, boo
         throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds the stack kernels' limit of " +
                     std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
     if (n <= 0) return {0, 0, e->name};
+    int device = 0;
+    GROVE_CUDA_CHECK(cudaGetDevice(&device));
     Context& c = context();
     std::lock_guard<std::mutex> lock(c.m);
-    if (!c.have_info) {
-        c.info = device_info();
-        c.counter.reserve(64);
-        c.have_info = true;
-    }
-    if (e->uses_textures && (c.tex.nodes != bvh.nodes || c.tex.tris != bvh.tris || c.tex.node_count != bvh.node_count ||
-        c.tex.tri_count != bvh.tri_count)) {
-        if (c.tex.node_tex) cudaDestroyTextureObject(c.tex.node_tex);
-        if (c.tex.tri_tex) cudaDestroyTextureObject(c.tex.tri_tex);
-        c.tex = {bvh.nodes, bvh.tris, bvh.node_count, bvh.tri_count,
-                 make_float4_texture(bvh.nodes, 4 * static_cast<size_t>(bvh.node_count)),
-                 make_float4_texture(bvh.tris, 3 * static_cast<size_t>(bvh.tri_count))};
-    }
-    TraceArgs a{bvh, rays, hits, n, any_hit, stream, c.counter.as<int>(), c.tex.node_tex, c.tex.tri_tex,
-                c.info.sm_count, c.info.max_threads_per_sm};
+    const DeviceInfo& info = c.device_info_of(device);
+    TexPair tex;
+    if (e->uses_textures) tex = c.texture({device, bvh.nodes, bvh.tris, bvh.node_count, bvh.tri_count});
+    TraceArgs a{bvh, rays, hits, n, any_hit, stream, c.counter(device, stream), tex.node_tex, tex.tri_tex,
+                info.sm_count, info.max_threads_per_sm};
     GROVE_CUDA_CHECK(cudaMemsetAsync(a.counter, 0, sizeof(int) * 16, stream));
     TraceLaunch l = e->launch(a);
     l.kernel = e->name;
