@@ -48,15 +48,28 @@ GROVE_HD void morton_step(const MeshView& m, const MortonFrame& f, Key* keys, ui
     ids[i] = static_cast<uint32_t>(i);
 }
 
+// What a child leaves at its parent for the sibling that arrives second: its box and output
+// reference in one 32-byte record (two 16-byte accesses on the GPU), plus `aux` (Apetrei: the
+// far end of the child's range).
+struct alignas(16) BoxSlot {
+    Aabb box;
+    int32_t ref;
+    int32_t aux;
+};
+
+// Per internal node, read by the climb in one 16-byte load next to (not after) its atomic.
+struct alignas(16) KarrasInfo {
+    int32_t first, last;  // key range
+    int32_t up;           // (parent << 1) | side of this node at its parent; -1 at the root
+    int32_t pad;
+};
+
 // Scratch of the Karras builder; n leaves (sorted order), n - 1 internal nodes.
 struct KarrasArrays {
-    int32_t* child;        // 2 per internal node: >= 0 internal, ~l leaf l
-    int32_t* parent;       // internal node's parent; -1 at the root
-    int32_t* leaf_parent;  // per leaf
-    int32_t* range_first;  // per internal node
-    int32_t* range_last;
+    KarrasInfo* info;      // per internal node
+    int32_t* leaf_up;      // per leaf: (parent << 1) | side
     int32_t* out_index;    // per internal node: kept flag (1/0), then its exclusive scan
-    Aabb* slot_box;        // 2 per internal node: the box the first arriving child left
+    BoxSlot* slot;         // 2 per internal node: left by the first arriving child
     int32_t* visits;       // per internal node, zeroed before stage 4
 };
 
@@ -66,22 +79,20 @@ template <class Key>
 GROVE_HD void karras_step(const Key* keys, int n, int max_leaf, const KarrasArrays& k, int i) {
     const KarrasNode node = karras_node(keys, n, i);
     const int32_t l = karras_left_child(node), r = karras_right_child(node);
-    k.child[2 * i] = l;
-    k.child[2 * i + 1] = r;
-    if (l >= 0) k.parent[l] = i; else k.leaf_parent[~l] = i;
-    if (r >= 0) k.parent[r] = i; else k.leaf_parent[~r] = i;
-    if (i == 0) k.parent[0] = -1;
-    k.range_first[i] = node.first;
-    k.range_last[i] = node.last;
+    if (l >= 0) k.info[l].up = 2 * i; else k.leaf_up[~l] = 2 * i;
+    if (r >= 0) k.info[r].up = 2 * i + 1; else k.leaf_up[~r] = 2 * i + 1;
+    if (i == 0) k.info[0].up = -1;
+    k.info[i].first = node.first;
+    k.info[i].last = node.last;
     k.out_index[i] = node.last - node.first + 1 > max_leaf ? 1 : 0;
     k.visits[i] = 0;  // stage 4's counters, zeroed here instead of by a separate memset
 }
 
-// Output reference of radix-tree child `c` (after the out_index scan).
-GROVE_HD int32_t karras_output_ref(const KarrasArrays& k, int max_leaf, int32_t c) {
-    if (c < 0) return make_leaf_ref(~c, 1);
-    const int32_t size = k.range_last[c] - k.range_first[c] + 1;
-    return size <= max_leaf ? make_leaf_ref(k.range_first[c], size) : k.out_index[c];
+// Output reference of internal node `node` (after the out_index scan): itself when kept, else
+// the leaf of its whole range.
+GROVE_HD int32_t karras_output_ref(int32_t first, int32_t last, int32_t out_index, int max_leaf) {
+    const int32_t size = last - first + 1;
+    return size <= max_leaf ? make_leaf_ref(first, size) : out_index;
 }
 
 GROVE_HD void pack_triangle(const MeshView& m, uint32_t prim, PackedTri* tris, int64_t slot, Aabb& box) {
@@ -121,30 +132,44 @@ GROVE_HD void write_node(BvhNode* out, int32_t me, const BvhNode& node) {
     if (node.child[1] >= 0) out[node.child[1]].parent = encode_parent(me, axis, lo == 1);
 }
 
+// One step of a stage-4 climb at internal node `node`, reached from side `side` with the
+// child's box and output reference. Returns false for the first arrival (its record stays for
+// the sibling); the second merges, writes the node if kept, and leaves box and ref for the
+// next level. `visits` is the counter to use (global, or a block's shared copy).
+template <class Visit>
+GROVE_HD bool karras_climb_step(const KarrasArrays& k, int max_leaf, BvhNode* out, int32_t node, int side,
+                                const KarrasInfo& info, int32_t oi, Aabb& box, int32_t& ref, Visit visit) {
+    k.slot[2 * node + side] = BoxSlot{box, ref, 0};
+    if (visit() == 0) return false;
+    const BoxSlot other = k.slot[2 * node + 1 - side];
+    const Aabb b0 = side == 0 ? box : other.box;
+    const Aabb b1 = side == 0 ? other.box : box;
+    const int32_t r0 = side == 0 ? ref : other.ref;
+    const int32_t r1 = side == 0 ? other.ref : ref;
+    box = merge(b0, b1);
+    ref = karras_output_ref(info.first, info.last, oi, max_leaf);
+    if (!is_leaf_ref(ref)) write_node(out, oi, make_node(b0, b1, r0, r1));
+    return true;
+}
+
 // Stage 4 (baseline): the thread of sorted leaf i packs its triangle, then climbs. At each
 // node the first arrival stores its box and stops; the second merges, writes the output
-// node if the node is kept, and climbs on.
+// node if the node is kept, and climbs on. The node's range, parent link and output index
+// are loaded before the atomic, so a level costs the atomic and the sibling's record.
 GROVE_HD void karras_bottom_up_step(const MeshView& m, const uint32_t* ids, int max_leaf, const KarrasArrays& k,
                                     BvhNode* out, PackedTri* tris, int i) {
     Aabb box;
     pack_triangle(m, ids[i], tris, i, box);
-    int32_t from = ~i;
-    int32_t node = k.leaf_parent[i];
-    while (node >= 0) {
-        const int side = k.child[2 * node] == from ? 0 : 1;
-        k.slot_box[2 * node + side] = box;
-        if (atomic_visit(&k.visits[node]) == 0) return;
-        const Aabb other = k.slot_box[2 * node + 1 - side];
-        const Aabb b0 = side == 0 ? box : other;
-        const Aabb b1 = side == 0 ? other : box;
-        box = merge(b0, b1);
+    int32_t ref = make_leaf_ref(i, 1);
+    int32_t up = k.leaf_up[i];
+    while (up >= 0) {
+        const int32_t node = up >> 1;
+        const KarrasInfo info = k.info[node];
         const int32_t oi = k.out_index[node];
-        if (k.range_last[node] - k.range_first[node] + 1 > max_leaf)
-            write_node(out, oi,
-                       make_node(b0, b1, karras_output_ref(k, max_leaf, k.child[2 * node]),
-                                 karras_output_ref(k, max_leaf, k.child[2 * node + 1])));
-        from = node;
-        node = k.parent[node];
+        if (!karras_climb_step(k, max_leaf, out, node, up & 1, info, oi, box, ref,
+                               [&] { return atomic_visit(&k.visits[node]); }))
+            return;
+        up = info.up;
     }
 }
 
@@ -164,10 +189,9 @@ GROVE_HD void mark_unused_slot(BvhNode& n) {
 GROVE_HD bool is_unused_slot(const BvhNode& n) { return n.child[0] == 0 && n.child[1] == 0; }
 
 struct ApetreiArrays {
-    Aabb* slot_box;       // 2 per split: box left by the first arriving child
-    int32_t* slot_ref;    // 2 per split: its output reference
-    int32_t* slot_end;    // 2 per split: its range's far end (first for a left child, last for a right)
-    int32_t* visits;      // per split, zeroed
+    BoxSlot* slot;     // 2 per split: box, output reference and range end (aux: first for a
+                       // left child, last for a right) of the first arriving child
+    int32_t* visits;   // per split, zeroed
 };
 
 template <class Key>
@@ -181,17 +205,14 @@ GROVE_HD void apetrei_step(const MeshView& m, const Key* keys, const uint32_t* i
         const ApetreiParent p = apetrei_parent(keys, n, first, last);
         const int side = p.is_right_child ? 1 : 0;
         const int slot = 2 * p.split + side;
-        a.slot_box[slot] = box;
-        a.slot_ref[slot] = ref;
-        a.slot_end[slot] = side == 0 ? first : last;
+        a.slot[slot] = BoxSlot{box, ref, side == 0 ? first : last};
         if (atomic_visit(&a.visits[p.split]) == 0) return;
-        const int o = 2 * p.split + 1 - side;
-        const Aabb other = a.slot_box[o];
-        const Aabb b0 = side == 0 ? box : other;
-        const Aabb b1 = side == 0 ? other : box;
-        const int32_t r0 = side == 0 ? ref : a.slot_ref[o];
-        const int32_t r1 = side == 0 ? a.slot_ref[o] : ref;
-        if (side == 0) last = a.slot_end[o]; else first = a.slot_end[o];
+        const BoxSlot other = a.slot[2 * p.split + 1 - side];
+        const Aabb b0 = side == 0 ? box : other.box;
+        const Aabb b1 = side == 0 ? other.box : box;
+        const int32_t r0 = side == 0 ? ref : other.ref;
+        const int32_t r1 = side == 0 ? other.ref : ref;
+        if (side == 0) last = other.aux; else first = other.aux;
         box = merge(b0, b1);
         const int size = last - first + 1;
         if (first == 0 && last == n - 1) {

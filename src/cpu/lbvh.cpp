@@ -73,21 +73,20 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
         bvh.nodes = {single_leaf_root(box, n)};
         t_boxes = sw.lap_ms();
     } else if (cfg.variant == LbvhVariant::fused_apetrei) {
-        std::vector<Aabb> slot_box(2 * (n - 1));
-        std::vector<int32_t> slot_ref(2 * (n - 1)), slot_end(2 * (n - 1)), visits(n - 1, 0);
+        std::vector<BoxSlot> slot(2 * (n - 1));
+        std::vector<int32_t> visits(n - 1, 0);
         bvh.nodes.assign(n, BvhNode{});
-        const ApetreiArrays a{slot_box.data(), slot_ref.data(), slot_end.data(), visits.data()};
+        const ApetreiArrays a{slot.data(), visits.data()};
         cpu::for_each_index(n, [&](int64_t i) {
             apetrei_step<Key>(m, keys.data(), ids.data(), n, max_leaf, a, bvh.nodes.data(), bvh.tris.data(),
                               static_cast<int>(i));
         });
         t_boxes = sw.lap_ms();
     } else {
-        std::vector<int32_t> child(2 * (n - 1)), parent(n - 1), leaf_parent(n), first(n - 1), last(n - 1),
-            out_index(n - 1), visits(n - 1, 0);
-        std::vector<Aabb> slot_box(2 * (n - 1));
-        const KarrasArrays k{child.data(), parent.data(), leaf_parent.data(), first.data(), last.data(),
-                             out_index.data(), slot_box.data(), visits.data()};
+        std::vector<KarrasInfo> info(n - 1);
+        std::vector<int32_t> leaf_up(n), out_index(n - 1), visits(n - 1, 0);
+        std::vector<BoxSlot> slot(2 * (n - 1));
+        const KarrasArrays k{info.data(), leaf_up.data(), out_index.data(), slot.data(), visits.data()};
         cpu::for_each_index(n - 1, [&](int64_t i) { karras_step<Key>(keys.data(), n, max_leaf, k, static_cast<int>(i)); });
         // Exclusive scan of the kept flags gives the compact output index of each kept node.
         int32_t kept = 0;

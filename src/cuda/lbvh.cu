@@ -17,7 +17,7 @@ struct BuildWorkspace::Impl {
     int64_t capacity = -1;
     int key_bytes = 0;
     DeviceBuffer keys[2], ids[2];
-    DeviceBuffer child, parent, leaf_parent, first, last, flags, out_index, slot_box, slot_ref, slot_end, visits;
+    DeviceBuffer info, leaf_up, flags, out_index, slot, visits;
     DeviceBuffer cub_temp;
     size_t cub_bytes = 0;
     DeviceBuffer small;  // centroid bounds (6 ordered ints), Morton frame, node count, stats
@@ -127,36 +127,24 @@ __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView
         if (i < n) {
             Aabb box;
             pack_triangle(m, ids[i], tris, i, box);
-            int32_t from = ~i;
-            int32_t node = k.leaf_parent[i];
-            while (node >= 0) {
-                const int side = k.child[2 * node] == from ? 0 : 1;
-                const int first = k.range_first[node], last = k.range_last[node];
-                const bool local = first >= lo && last <= hi;
-                Aabb other;
-                if (local) {
-                    // Block-scope counter in shared memory; the box goes through global memory
-                    // (the same SM's L1), ordered by the counter's block-scope acq_rel. Boxes
-                    // in shared memory were a little faster, but racecheck, which does not
-                    // follow atomics, reports them as hazards.
-                    k.slot_box[2 * node + side] = box;
+            int32_t ref = make_leaf_ref(i, 1);
+            int32_t up = k.leaf_up[i];
+            while (up >= 0) {
+                const int32_t node = up >> 1;
+                const KarrasInfo info = k.info[node];
+                const int32_t oi = k.out_index[node];
+                // A node inside the chunk: a block-scope counter in shared memory. Its boxes
+                // still go through global memory (the same SM's L1), ordered by the counter's
+                // block-scope acq_rel: boxes in shared memory were a little faster, but
+                // racecheck, which does not follow atomics, reports them as hazards.
+                const bool local = info.first >= lo && info.last <= hi;
+                const bool second = karras_climb_step(k, max_leaf, out, node, up & 1, info, oi, box, ref, [&] {
+                    if (!local) return atomic_visit(&k.visits[node]);
                     ::cuda::atomic_ref<int32_t, ::cuda::thread_scope_block> c(s_visits[node - lo]);
-                    if (c.fetch_add(1, ::cuda::memory_order_acq_rel) == 0) break;
-                    other = k.slot_box[2 * node + 1 - side];
-                } else {
-                    k.slot_box[2 * node + side] = box;
-                    if (atomic_visit(&k.visits[node]) == 0) break;
-                    other = k.slot_box[2 * node + 1 - side];
-                }
-                const Aabb b0 = side == 0 ? box : other;
-                const Aabb b1 = side == 0 ? other : box;
-                box = merge(b0, b1);
-                if (last - first + 1 > max_leaf)
-                    write_node(out, k.out_index[node],
-                               make_node(b0, b1, karras_output_ref(k, max_leaf, k.child[2 * node]),
-                                         karras_output_ref(k, max_leaf, k.child[2 * node + 1])));
-                from = node;
-                node = k.parent[node];
+                    return c.fetch_add(1, ::cuda::memory_order_acq_rel);
+                });
+                if (!second) break;
+                up = info.up;
             }
         }
         __syncthreads();  // before the next chunk reuses the shared arrays
@@ -276,8 +264,7 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
         mark(4);
         node_count = 1;
     } else if (cfg.variant == LbvhVariant::fused_apetrei) {
-        const ApetreiArrays a{w.slot_box.as<Aabb>(), w.slot_ref.as<int32_t>(), w.slot_end.as<int32_t>(),
-                              w.visits.as<int32_t>()};
+        const ApetreiArrays a{w.slot.as<BoxSlot>(), w.visits.as<int32_t>()};
         GROVE_CUDA_CHECK(cudaMemsetAsync(a.visits, 0, sizeof(int32_t) * (n - 1), st));
         mark(3);
         apetrei_kernel<Key><<<grid_for(n, block, nb), block, 0, st>>>(m, keys, ids, n, max_leaf, a, nodes, tris);
@@ -285,9 +272,8 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
         mark(4);
         node_count = n;
     } else {
-        const KarrasArrays k{w.child.as<int32_t>(),    w.parent.as<int32_t>(),    w.leaf_parent.as<int32_t>(),
-                             w.first.as<int32_t>(),    w.last.as<int32_t>(),      w.flags.as<int32_t>(),
-                             w.slot_box.as<Aabb>(),    w.visits.as<int32_t>()};
+        const KarrasArrays k{w.info.as<KarrasInfo>(), w.leaf_up.as<int32_t>(), w.flags.as<int32_t>(),
+                             w.slot.as<BoxSlot>(), w.visits.as<int32_t>()};
         karras_kernel<Key><<<grid_for(n - 1, block, nb), block, 0, st>>>(keys, n, max_leaf, k);
         GROVE_CUDA_CHECK_LAUNCH("karras_kernel");
         // Kept flags -> compact output indices.
@@ -362,16 +348,11 @@ void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     n = std::max<int64_t>(n, 2);
     for (auto& b : w.keys) b.reserve(kb * n);
     for (auto& b : w.ids) b.reserve(4 * n);
-    w.child.reserve(8 * n);
-    w.parent.reserve(4 * n);
-    w.leaf_parent.reserve(4 * n);
-    w.first.reserve(4 * n);
-    w.last.reserve(4 * n);
+    w.info.reserve(sizeof(KarrasInfo) * n);
+    w.leaf_up.reserve(4 * n);
     w.flags.reserve(4 * n);
     w.out_index.reserve(4 * n);
-    w.slot_box.reserve(2 * sizeof(Aabb) * n);
-    w.slot_ref.reserve(8 * n);
-    w.slot_end.reserve(8 * n);
+    w.slot.reserve(2 * sizeof(BoxSlot) * n);
     w.visits.reserve(4 * n);
     w.cub_bytes = std::max(sort_temp_bytes(n, 4), sort_temp_bytes(n, 8));
     w.cub_temp.reserve(w.cub_bytes);
