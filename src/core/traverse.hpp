@@ -134,16 +134,23 @@ GROVE_HD int near_child(const BvhNode& n, const Ray& ray) {
 constexpr int32_t stackless_continue = 0;
 constexpr int32_t stackless_done = 1;
 
+// The subtree of c.node is done and `up` is c.node's parent link: go to the parent, as its
+// far child next (this was the near child) or further up. At the root the next step ends.
+GROVE_HD void stackless_climb(StacklessCursor& c, int32_t up, const Ray& ray) {
+    c.from = from_child;
+    if (c.node == 0) return;
+    const bool is_near = (get(ray.dir, parent_axis(up)) >= 0.0f) == is_low_child(up);
+    c.from = is_near ? from_sibling : from_child;
+    c.node = parent_index(up);
+}
+
 template <class NodeLoader>
 GROVE_HD int32_t stackless_step(StacklessCursor& c, const NodeLoader& load_node, const Ray& ray,
                                 const RayBoxPre& pre, float tmax) {
     if (c.from == from_child) {
         if (c.node == 0) return stackless_done;
         // One load: the parent link carries the parent's axis and this node's side.
-        const int32_t p = load_node(c.node).parent;
-        const bool is_near = (get(ray.dir, parent_axis(p)) >= 0.0f) == is_low_child(p);
-        c.from = is_near ? from_sibling : from_child;
-        c.node = parent_index(p);
+        stackless_climb(c, load_node(c.node).parent, ray);
         return stackless_continue;
     }
     const BvhNode n = load_node(c.node);
@@ -156,8 +163,12 @@ GROVE_HD int32_t stackless_step(StacklessCursor& c, const NodeLoader& load_node,
     } else {
         target = (mask >> (1 - nc)) & 1 ? 1 - nc : -1;
     }
+    // When this node's subtree is done, climb at once with the parent link already loaded,
+    // instead of a from_child step that would load it again (Hapala's state machine, one
+    // dependent load fewer per ascent; the visiting order is unchanged).
     if (target < 0) {
-        c.from = from_child;  // the subtree of c.node is done
+        if (c.node == 0) return stackless_done;
+        stackless_climb(c, n.parent, ray);
         return stackless_continue;
     }
     const int32_t ref = target ? n.child[1] : n.child[0];  // no runtime index: keeps n in registers
@@ -167,7 +178,8 @@ GROVE_HD int32_t stackless_step(StacklessCursor& c, const NodeLoader& load_node,
         return stackless_continue;
     }
     // A leaf: after it, the near child's sibling is next; after the far child, go up.
-    c.from = target == nc ? from_sibling : from_child;
+    if (target == nc) c.from = from_sibling;
+    else stackless_climb(c, n.parent, ray);
     return ref;
 }
 
