@@ -132,45 +132,41 @@ GROVE_HD void write_node(BvhNode* out, int32_t me, const BvhNode& node) {
     if (node.child[1] >= 0) out[node.child[1]].parent = encode_parent(me, axis, lo == 1);
 }
 
-// One step of a stage-4 climb at internal node `node`, reached from side `side` with the
-// child's box and output reference. Returns false for the first arrival (its record stays for
-// the sibling); the second merges, writes the node if kept, and leaves box and ref for the
-// next level. `visits` is the counter to use (global, or a block's shared copy).
+// The stage-4 climb of sorted leaf i with its triangle's box. At each node the first arrival
+// leaves its record and stops; the second reads its sibling's, merges, writes the node if
+// kept, and climbs on. The node's range, parent link and output index are loaded before the
+// atomic, so a level costs the atomic and the sibling's record. `visit(node, info)` is the
+// node's counter increment (global, or a block's shared copy), returning the old count.
 template <class Visit>
-GROVE_HD bool karras_climb_step(const KarrasArrays& k, int max_leaf, BvhNode* out, int32_t node, int side,
-                                const KarrasInfo& info, int32_t oi, Aabb& box, int32_t& ref, Visit visit) {
-    k.slot[2 * node + side] = BoxSlot{box, ref, 0};
-    if (visit() == 0) return false;
-    const BoxSlot other = k.slot[2 * node + 1 - side];
-    const Aabb b0 = side == 0 ? box : other.box;
-    const Aabb b1 = side == 0 ? other.box : box;
-    const int32_t r0 = side == 0 ? ref : other.ref;
-    const int32_t r1 = side == 0 ? other.ref : ref;
-    box = merge(b0, b1);
-    ref = karras_output_ref(info.first, info.last, oi, max_leaf);
-    if (!is_leaf_ref(ref)) write_node(out, oi, make_node(b0, b1, r0, r1));
-    return true;
-}
-
-// Stage 4 (baseline): the thread of sorted leaf i packs its triangle, then climbs. At each
-// node the first arrival stores its box and stops; the second merges, writes the output
-// node if the node is kept, and climbs on. The node's range, parent link and output index
-// are loaded before the atomic, so a level costs the atomic and the sibling's record.
-GROVE_HD void karras_bottom_up_step(const MeshView& m, const uint32_t* ids, int max_leaf, const KarrasArrays& k,
-                                    BvhNode* out, PackedTri* tris, int i) {
-    Aabb box;
-    pack_triangle(m, ids[i], tris, i, box);
+GROVE_HD void karras_climb(const KarrasArrays& k, int max_leaf, BvhNode* out, int i, Aabb box, Visit visit) {
     int32_t ref = make_leaf_ref(i, 1);
     int32_t up = k.leaf_up[i];
     while (up >= 0) {
         const int32_t node = up >> 1;
+        const int side = up & 1;
         const KarrasInfo info = k.info[node];
         const int32_t oi = k.out_index[node];
-        if (!karras_climb_step(k, max_leaf, out, node, up & 1, info, oi, box, ref,
-                               [&] { return atomic_visit(&k.visits[node]); }))
-            return;
+        k.slot[2 * node + side] = BoxSlot{box, ref, 0};
+        if (visit(node, info) == 0) return;
+        const BoxSlot other = k.slot[2 * node + 1 - side];
+        const Aabb b0 = side == 0 ? box : other.box;
+        const Aabb b1 = side == 0 ? other.box : box;
+        const int32_t r0 = side == 0 ? ref : other.ref;
+        const int32_t r1 = side == 0 ? other.ref : ref;
+        box = merge(b0, b1);
+        ref = karras_output_ref(info.first, info.last, oi, max_leaf);
+        if (!is_leaf_ref(ref)) write_node(out, oi, make_node(b0, b1, r0, r1));
         up = info.up;
     }
+}
+
+// Stage 4 (baseline): the thread of sorted leaf i packs its triangle, then climbs.
+GROVE_HD void karras_bottom_up_step(const MeshView& m, const uint32_t* ids, int max_leaf, const KarrasArrays& k,
+                                    BvhNode* out, PackedTri* tris, int i) {
+    Aabb box;
+    pack_triangle(m, ids[i], tris, i, box);
+    karras_climb(k, max_leaf, out, i, box,
+                 [&](int32_t node, const KarrasInfo&) { return atomic_visit(&k.visits[node]); });
 }
 
 // The whole tree as one leaf (n <= max_leaf): child 1 is the empty leaf with a copy of the box.

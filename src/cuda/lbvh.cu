@@ -127,25 +127,15 @@ __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView
         if (i < n) {
             Aabb box;
             pack_triangle(m, ids[i], tris, i, box);
-            int32_t ref = make_leaf_ref(i, 1);
-            int32_t up = k.leaf_up[i];
-            while (up >= 0) {
-                const int32_t node = up >> 1;
-                const KarrasInfo info = k.info[node];
-                const int32_t oi = k.out_index[node];
-                // A node inside the chunk: a block-scope counter in shared memory. Its boxes
-                // still go through global memory (the same SM's L1), ordered by the counter's
-                // block-scope acq_rel: boxes in shared memory were a little faster, but
-                // racecheck, which does not follow atomics, reports them as hazards.
-                const bool local = info.first >= lo && info.last <= hi;
-                const bool second = karras_climb_step(k, max_leaf, out, node, up & 1, info, oi, box, ref, [&] {
-                    if (!local) return atomic_visit(&k.visits[node]);
-                    ::cuda::atomic_ref<int32_t, ::cuda::thread_scope_block> c(s_visits[node - lo]);
-                    return c.fetch_add(1, ::cuda::memory_order_acq_rel);
-                });
-                if (!second) break;
-                up = info.up;
-            }
+            // A node inside the chunk: a block-scope counter in shared memory. Its slots stay
+            // in global memory (the same SM's L1), ordered by the counter's block-scope
+            // acq_rel: slots in shared memory were a little faster, but racecheck, which does
+            // not follow atomics, reports them as hazards.
+            karras_climb(k, max_leaf, out, i, box, [&](int32_t node, const KarrasInfo& info) {
+                if (info.first < lo || info.last > hi) return atomic_visit(&k.visits[node]);
+                ::cuda::atomic_ref<int32_t, ::cuda::thread_scope_block> c(s_visits[node - lo]);
+                return c.fetch_add(1, ::cuda::memory_order_acq_rel);
+            });
         }
         __syncthreads();  // before the next chunk reuses the shared arrays
     }
