@@ -25,13 +25,20 @@ import time
 import numpy as np
 
 import grove
+from provenance import header
 
 try:
     from embreex import rtcore_scene as embree_scene
     from embreex.mesh_construction import TriangleMesh
+    try:
+        from importlib.metadata import version
+        EMBREEX_VERSION = version("embreex")
+    except Exception:  # pragma: no cover
+        EMBREEX_VERSION = None
 except ImportError as e:  # pragma: no cover - depends on the machine
     embree_scene = None
     EMBREE_ERROR = str(e)
+    EMBREEX_VERSION = None
 
 
 def timed(fn, repeat):
@@ -145,7 +152,11 @@ def main():
                   f"max rel t diff {info['max_rel_t_diff']:.2e}, occluded {info['agree_occluded']:.4%}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(dict(cpus=os.cpu_count(), results=results), f, indent=1)
+            doc = header("bench/python_vs_embree.py", "cpu",
+                         dict(repeat=args.repeat, warmup=1, timing="wall clock per call (median)"))
+            doc.update(grove=grove.__version__, embreex=EMBREEX_VERSION,
+                       scenes=[dict(r["info"], rows=r["rows"]) for r in results])
+            json.dump(doc, f, indent=1)
         print(f"\nwrote {args.json}")
 
 

@@ -18,9 +18,6 @@ CUDA. Not a test.
 """
 import argparse
 import json
-import os
-import platform
-import subprocess
 import statistics
 import time
 
@@ -33,6 +30,7 @@ except ImportError:  # the CPU comparison needs no torch
     torch = None
 
 import grove
+from provenance import header
 
 
 def sync():
@@ -185,27 +183,6 @@ def bench_scene(spec, args):
     return info, rows
 
 
-def commit():
-    if os.environ.get("GROVE_COMMIT"):
-        return os.environ["GROVE_COMMIT"]
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-                              cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def cpu_name():
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenes", nargs="*", default=["conference"], help="scenes (default: conference)")
@@ -218,13 +195,10 @@ def main():
     ap.add_argument("--json", help="write the numbers here")
     args = ap.parse_args()
     wp.init()
-    out = dict(tool="bench/python_vs_warp.py", commit=commit(), date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-               host=dict(name=platform.node(), cpu=cpu_name(), cores=os.cpu_count()),
-               device=torch.cuda.get_device_name() if args.device == "cuda" else "cpu",
-               driver=os.environ.get("GROVE_DRIVER"),
-               torch=getattr(torch, "__version__", None), warp=wp.config.version,
-               grove=getattr(grove, "__version__", "?"), protocol=dict(repeat=args.repeat, warmup=2,
-               timing="wall clock per call, device synchronised before and after"), scenes=[])
+    out = header("bench/python_vs_warp.py", torch.cuda.get_device_name() if args.device == "cuda" else "cpu",
+                 dict(repeat=args.repeat, warmup=2, timing="wall clock per call, device synchronised before and after"))
+    out.update(torch=getattr(torch, "__version__", None), warp=wp.config.version,
+               grove=getattr(grove, "__version__", "?"), scenes=[])
     print(f"{'scene':<16} {'engine':<36} {'rays':<8} {'n':>10} {'ms':>9} {'Mrays/s':>9}")
     cuda = args.device == "cuda"
     for spec in args.scenes:

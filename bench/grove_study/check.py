@@ -85,6 +85,25 @@ def check_semantics(doc: dict) -> list[str]:
     return errs
 
 
+def check_python_comparison(doc: dict) -> list[str]:
+    """The files of bench/python_vs_*.py (grove's Python path against a peer package): not the
+    study schema, but the same provenance (commit, date, device) and rows that add up."""
+    errs = [f"(top): missing {k!r}" for k in ("tool", "commit", "date", "device", "protocol", "scenes")
+            if k not in doc]
+    for i, sc in enumerate(doc.get("scenes", [])):
+        rows = sc.get("rows", [])
+        if not rows:
+            errs.append(f"scenes/{i}: no rows")
+        for j, r in enumerate(rows):
+            for k in ("engine", "rays", "n", "ms", "mrays"):
+                if k not in r:
+                    errs.append(f"scenes/{i}/rows/{j}: missing {k!r}")
+            if all(k in r for k in ("n", "ms", "mrays")) and not (
+                    r["ms"] > 0 and _close(r["mrays"], r["n"] / r["ms"] / 1e3, 1e-6)):
+                errs.append(f"scenes/{i}/rows/{j}: mrays is not n / ms")
+    return errs
+
+
 def check_file(path: str | Path) -> list[str]:
     """Every problem found in one results file (empty when it passes)."""
     try:
@@ -96,6 +115,8 @@ def check_file(path: str | Path) -> list[str]:
             doc = json.load(f)
     except (OSError, json.JSONDecodeError) as e:
         return [f"cannot read: {e}"]
+    if str(doc.get("tool", "")).startswith("bench/python_vs_"):
+        return check_python_comparison(doc)
     validator = jsonschema.Draft202012Validator(load_schema())
     errs = [f"{'/'.join(str(p) for p in e.absolute_path) or '(top)'}: {e.message}"
             for e in sorted(validator.iter_errors(doc), key=lambda e: list(map(str, e.absolute_path)))]
