@@ -116,6 +116,8 @@ TEST(CudaTrace, ConcurrentStreams) {
         GROVE_CUDA_CHECK(cudaStreamCreateWithFlags(&j->s, cudaStreamNonBlocking));
         jobs.push_back(std::move(j));
     }
+    // Pageable uploads may still be in flight, and non-blocking streams do not wait for them.
+    GROVE_CUDA_CHECK(cudaDeviceSynchronize());
     for (const auto& k : cuda::kernel_names()) {
         SCOPED_TRACE("kernel " + k);
         for (int rep = 0; rep < 3; ++rep)
