@@ -13,6 +13,7 @@ Every figure is drawn only when the results hold the data for it:
 - qq.png            normal Q-Q plots of the least normal series (why medians, not means)
 - throughput.png    build throughput (Mtri/s) against triangle count, log-log
 - peers.png         grove next to records that carry a `peer` field (e.g. OptiX)
+- python-peers.png  grove's Python path next to embreex / Warp (files of bench/python_vs_*.py)
 
 index.html lists every figure and has the tables: build medians with CIs and Shapiro-Wilk p,
 trace Mrays/s medians with CIs, and each kernel's speed-up over the first kernel with a
@@ -78,10 +79,17 @@ def fmt_p(p: float | None) -> str:
     return "–" if p is None else (f"{p:.3f}" if p >= 0.001 else f"{p:.1e}")
 
 
+def is_python_comparison(doc: dict) -> bool:
+    """A file of bench/python_vs_*.py: rows of Mrays/s per engine, not the study schema."""
+    return str(doc.get("tool", "")).startswith("bench/python_vs_")
+
+
 class Data:
     """All records of the input files, each tagged with its file and device."""
 
     def __init__(self, docs: list[tuple[str, dict]]):
+        self.python_docs = [(p, d) for p, d in docs if is_python_comparison(d)]
+        docs = [(p, d) for p, d in docs if not is_python_comparison(d)]
         self.docs = docs
         self.builds: list[dict] = []
         self.traces: list[dict] = []
@@ -520,6 +528,46 @@ def fig_peers(data: Data, out: Path, figures: list) -> None:
 
 # ---- tables --------------------------------------------------------------------------------
 
+def fig_python_peers(data: Data, out: Path, figures: list) -> None:
+    """One panel per comparison file: Mrays/s of every engine per scene and ray type."""
+    docs = data.python_docs
+    if not docs:
+        return
+    fig, axes = plt.subplots(1, len(docs), figsize=(6.5 * len(docs), 4.2), squeeze=False)
+    for ax, (path, doc) in zip(axes[0], docs):
+        rows = [dict(r, scene=sc["scene"]) for sc in doc["scenes"] for r in sc["rows"]]
+        groups = list(OrderedDict.fromkeys((r["scene"], r["rays"]) for r in rows))
+        engines = list(OrderedDict.fromkeys(r["engine"] for r in rows))
+        w = 0.8 / len(engines)
+        x = np.arange(len(groups))
+        for i, e in enumerate(engines):
+            vals = [next((r["mrays"] for r in rows if (r["scene"], r["rays"]) == g and r["engine"] == e), np.nan)
+                    for g in groups]
+            ax.bar(x + (i - (len(engines) - 1) / 2) * w, vals, w, label=e)
+        ax.set_xticks(x, [f"{s}\n{t}" for s, t in groups])
+        ax.set_ylabel("Mrays/s (median wall clock per call)")
+        tool = doc["tool"].split("/")[-1].removesuffix(".py")
+        ax.set_title(f"{tool} on {doc.get('device', '?')}", fontsize=10)
+        ax.legend(fontsize=7)
+    save(fig, out, "python-peers.png",
+         "grove's Python package next to a peer package on the same mesh and rays, timed as a user calls them "
+         "(wall clock per call, median; see each file's protocol)", figures)
+
+
+def python_peers_table(data: Data) -> str:
+    rows = []
+    for path, doc in data.python_docs:
+        for sc in doc["scenes"]:
+            for r in sc["rows"]:
+                rows.append("<tr>" + "".join(td(c) for c in [Path(path).name, doc.get("device", "?"), sc["scene"],
+                                                             r["engine"], r["rays"]])
+                            + td(r["n"], "num") + td(fmt_num(r["ms"]), "num") + td(fmt_num(r["mrays"]), "num")
+                            + "</tr>")
+    if not rows:
+        return ""
+    return table(["file", "device", "scene", "engine", "rays", "rays n", "ms", "Mrays/s"], rows)
+
+
 def td(x, cls: str = "") -> str:
     return f"<td{' class=' + chr(34) + cls + chr(34) if cls else ''}>{html.escape(str(x))}</td>"
 
@@ -643,6 +691,12 @@ def sources_table(data: Data) -> str:
             Path(path).name, m.get("device", {}).get("name", "?"), m.get("backend", "?"), commit, m.get("date", "?"),
             study, runs, len(doc.get("build", [])),
             len(doc.get("trace", [])), m.get("source", "")]) + "</tr>")
+    for path, doc in data.python_docs:
+        proto = doc.get("protocol", {})
+        runs = f"{proto.get('warmup', '?')} + {proto.get('repeat', '?')}"
+        rows.append("<tr>" + "".join(td(c) for c in [
+            Path(path).name, doc.get("device", "?"), "python", (doc.get("commit") or "?")[:12], doc.get("date", "?"),
+            doc["tool"], runs, 0, sum(len(sc["rows"]) for sc in doc["scenes"]), ""]) + "</tr>")
     return table(["file", "device", "backend", "commit", "date", "study", "warm-up + runs", "builds", "traces",
                   "source"], rows)
 
@@ -668,7 +722,8 @@ def write_index(data: Data, out: Path, figures: list, title: str) -> None:
                      f"<figcaption><b>{html.escape(n)}</b>: {html.escape(cap)}</figcaption></figure>")
     for heading, body in (("Builds", build_table(data)), ("Traversal", trace_table(data)),
                           ("Kernel speed-ups over the first kernel of each group", speedup_table(data)),
-                          ("Peers", peers_table(data))):
+                          ("Peers", peers_table(data)),
+                          ("Python package against peer packages", python_peers_table(data))):
         if body:
             parts += [f"<h2>{html.escape(heading)}</h2>", body]
     parts.append("</body></html>\n")
@@ -692,10 +747,11 @@ def make_report(paths: list[str], out_dir: str | Path, title: str | None = None,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if title is None:
-        names = list(OrderedDict.fromkeys(d["meta"]["study"]["name"] for _, d in docs if d["meta"].get("study")))
+        names = list(OrderedDict.fromkeys(d["meta"]["study"]["name"] for _, d in data.docs
+                                          if d["meta"].get("study")))
         title = f"grove study: {', '.join(names)}" if names else "grove benchmark report"
     figures: list[tuple[str, str]] = []
-    for step in (fig_stages, fig_variants, fig_scaling, fig_kernels, fig_throughput, fig_peers):
+    for step in (fig_stages, fig_variants, fig_scaling, fig_kernels, fig_throughput, fig_peers, fig_python_peers):
         step(data, out, figures)
     fig_qq(data, out, figures, qq)
     write_index(data, out, figures, title)

@@ -18,7 +18,7 @@ EXPECTED = [
     *[f"scaling-{s}-lbvh-{v}-30.png" for s in ("terrain_3000", "terrain_12000", "hairball_3000", "hairball_12000")
       for v in ("baseline", "fused")],
     "kernels-stack-same.png", "kernels-stack-fresh.png", "kernels-stackless-same.png", "kernels-stackless-fresh.png",
-    "throughput.png", "qq.png", "peers.png",
+    "throughput.png", "qq.png", "peers.png", "python-peers.png",
 ]
 
 
@@ -39,9 +39,21 @@ def with_peer(tmp_path_factory) -> str:
 
 
 @pytest.fixture(scope="module")
-def made(tmp_path_factory, with_peer):
+def python_peer(tmp_path_factory) -> str:
+    """A file as bench/python_vs_*.py writes it."""
+    rows = [dict(engine=e, rays=t, n=1000, ms=ms, mrays=1000 / ms / 1e3)
+            for e, ms in (("grove packed", 0.5), ("peer", 1.0)) for t in ("primary", "ao")]
+    doc = dict(tool="bench/python_vs_peer.py", commit="0" * 40, date="2026-01-01T00:00:00Z", device="cpu",
+               protocol=dict(repeat=3, warmup=1), scenes=[dict(scene="terrain:3000", rows=rows)])
+    p = tmp_path_factory.mktemp("pypeer") / "python-peer.json"
+    p.write_text(json.dumps(doc))
+    return str(p)
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory, with_peer, python_peer):
     out = tmp_path_factory.mktemp("report")
-    figures = report.make_report([str(FIXTURE), with_peer], out)
+    figures = report.make_report([str(FIXTURE), with_peer, python_peer], out)
     return out, figures
 
 
