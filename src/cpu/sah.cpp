@@ -16,63 +16,109 @@ namespace {
 
 struct TmpNode {
     Aabb box;
-    int first = 0, count = 0;  // leaf range in the index array
+    int first = 0, count = 0;  // leaf range in the reference array
     std::unique_ptr<TmpNode> child[2];
     bool leaf() const { return !child[0]; }
 };
 
+// A primitive as the builder moves it: its box and index, partitioned in place so that every
+// pass over a node reads memory in order.
+struct PrimRef {
+    Aabb box;
+    uint32_t prim;
+};
+
+struct Bin {
+    Aabb box;
+    int32_t count;
+};
+
+// The builder's box merges: plain min/max (minss/maxss), without merge()'s signed-zero rule.
+// That rule makes the LBVH's boxes bit-identical across backends; this tree is built on the
+// CPU only, and -0 and +0 bound the same set.
+inline void grow(Aabb& a, const Aabb& b) {
+    a.lo = {std::min(a.lo.x, b.lo.x), std::min(a.lo.y, b.lo.y), std::min(a.lo.z, b.lo.z)};
+    a.hi = {std::max(a.hi.x, b.hi.x), std::max(a.hi.y, b.hi.y), std::max(a.hi.z, b.hi.z)};
+}
+inline void grow(Aabb& a, const Vec3& p) {
+    a.lo = {std::min(a.lo.x, p.x), std::min(a.lo.y, p.y), std::min(a.lo.z, p.z)};
+    a.hi = {std::max(a.hi.x, p.x), std::max(a.hi.y, p.y), std::max(a.hi.z, p.z)};
+}
+
+// Box and centroid bounds of refs[first, first + count).
+void bounds_of(const std::vector<PrimRef>& refs, int first, int count, Aabb& box, Aabb& cb) {
+    box = empty_box();
+    cb = empty_box();
+    for (int i = first; i < first + count; ++i) {
+        grow(box, refs[i].box);
+        grow(cb, box_center(refs[i].box));
+    }
+}
+
 struct SahBuilder {
-    const std::vector<Aabb>& boxes;
-    const std::vector<Vec3>& centers;
-    std::vector<uint32_t>& idx;
+    std::vector<PrimRef>& refs;
     int max_leaf;
     int bins;
+    // Below this depth SAH splits give way to object-median splits, so the recursion (and the
+    // tree) stays shallow even on inputs where SAH peels off a few primitives per level.
+    static constexpr int median_depth = 48;
 
-    std::unique_ptr<TmpNode> build(int first, int count, int depth) {
+    int bin_of(const Aabb& b, int axis, float lo, float scale) const {
+        return std::min(bins - 1, static_cast<int>((get(box_center(b), axis) - lo) * scale));
+    }
+
+    std::unique_ptr<TmpNode> build(int first, int count, const Aabb& box, const Aabb& cb, int depth) {
         auto node = std::make_unique<TmpNode>();
-        Aabb box = empty_box(), cb = empty_box();
-        for (int i = first; i < first + count; ++i) {
-            box = merge(box, boxes[idx[i]]);
-            cb = merge(cb, centers[idx[i]]);
-        }
         node->box = box;
         node->first = first;
         node->count = count;
         if (count == 1) return node;
 
-        // Best split over all axes: bins of equal width over the centroid bounds.
+        // Best split over all axes in one pass: bins of equal width over the centroid bounds.
         const float leaf_cost = sah_intersection_cost * static_cast<float>(count);
         float best_cost = INFINITY;
         int best_axis = -1, best_bin = -1;
         const float parent_area = half_area(box);
-        std::vector<Aabb> bin_box(bins);
-        std::vector<int> bin_count(bins);
-        std::vector<float> right_area(bins);
-        std::vector<int> right_count(bins);
+        float lo[3], scale[3];
+        bool live[3];
         for (int axis = 0; axis < 3; ++axis) {
-            const float lo = get(cb.lo, axis), extent = get(cb.hi, axis) - lo;
-            if (!(extent > 0.0f)) continue;
-            const float scale = static_cast<float>(bins) / extent;
-            std::fill(bin_box.begin(), bin_box.end(), empty_box());
-            std::fill(bin_count.begin(), bin_count.end(), 0);
-            for (int i = first; i < first + count; ++i) {
-                const int b = std::min(bins - 1, static_cast<int>((get(centers[idx[i]], axis) - lo) * scale));
-                bin_box[b] = merge(bin_box[b], boxes[idx[i]]);
-                ++bin_count[b];
+            lo[axis] = get(cb.lo, axis);
+            const float extent = get(cb.hi, axis) - lo[axis];
+            live[axis] = extent > 0.0f;
+            scale[axis] = live[axis] ? static_cast<float>(bins) / extent : 0.0f;
+        }
+        // Per thread, reused: the bins are done with before the recursion (and any task steal).
+        thread_local std::vector<Bin> bin;
+        thread_local std::vector<float> right_area;
+        thread_local std::vector<int> right_count;
+        bin.assign(3 * static_cast<size_t>(bins), Bin{empty_box(), 0});
+        right_area.resize(bins);
+        right_count.resize(bins);
+        for (int i = first; i < first + count; ++i) {
+            const Aabb& b = refs[i].box;
+            for (int axis = 0; axis < 3; ++axis) {
+                if (!live[axis]) continue;
+                Bin& k = bin[axis * bins + bin_of(b, axis, lo[axis], scale[axis])];
+                grow(k.box, b);
+                ++k.count;
             }
+        }
+        for (int axis = 0; axis < 3; ++axis) {
+            if (!live[axis]) continue;
+            const Bin* ab = &bin[axis * bins];
             Aabb acc = empty_box();
             int cnt = 0;
             for (int b = bins - 1; b > 0; --b) {
-                acc = merge(acc, bin_box[b]);
-                cnt += bin_count[b];
+                grow(acc, ab[b].box);
+                cnt += ab[b].count;
                 right_area[b] = half_area(acc);
                 right_count[b] = cnt;
             }
             acc = empty_box();
             cnt = 0;
             for (int b = 0; b < bins - 1; ++b) {
-                acc = merge(acc, bin_box[b]);
-                cnt += bin_count[b];
+                grow(acc, ab[b].box);
+                cnt += ab[b].count;
                 if (cnt == 0 || right_count[b + 1] == 0) continue;
                 const float cost = sah_traversal_cost +
                                    sah_intersection_cost *
@@ -87,28 +133,39 @@ struct SahBuilder {
         }
         if (count <= max_leaf && leaf_cost <= best_cost) return node;
 
+        const auto begin = refs.begin() + first, end = begin + count;
         int mid;
         if (best_axis < 0) {
             mid = first + count / 2;  // all centroids equal: split the range in half
-        } else {
-            const float lo = get(cb.lo, best_axis);
-            const float scale = static_cast<float>(bins) / (get(cb.hi, best_axis) - lo);
-            const auto it = std::partition(idx.begin() + first, idx.begin() + first + count, [&](uint32_t p) {
-                const int b = std::min(bins - 1, static_cast<int>((get(centers[p], best_axis) - lo) * scale));
-                return b <= best_bin;
+        } else if (depth >= median_depth) {
+            // Object median on the widest centroid axis.
+            const Vec3 ext = cb.hi - cb.lo;
+            const int axis = ext.x >= ext.y && ext.x >= ext.z ? 0 : (ext.y >= ext.z ? 1 : 2);
+            mid = first + count / 2;
+            std::nth_element(begin, refs.begin() + mid, end, [axis](const PrimRef& a, const PrimRef& b) {
+                const float ca = get(box_center(a.box), axis), cb_ = get(box_center(b.box), axis);
+                return ca < cb_ || (ca == cb_ && a.prim < b.prim);
             });
-            mid = static_cast<int>(it - idx.begin());
+        } else {
+            const float l = lo[best_axis], sc = scale[best_axis];
+            const auto it = std::partition(begin, end, [&](const PrimRef& r) {
+                return bin_of(r.box, best_axis, l, sc) <= best_bin;
+            });
+            mid = static_cast<int>(it - refs.begin());
             if (mid == first || mid == first + count) mid = first + count / 2;
         }
         const int lc = mid - first, rc = count - lc;
+        Aabb lbox, lcb, rbox, rcb;
+        bounds_of(refs, first, lc, lbox, lcb);
+        bounds_of(refs, mid, rc, rbox, rcb);
         if (count > 4096 && depth < 24) {
             tbb::task_group g;
-            g.run([&] { node->child[0] = build(first, lc, depth + 1); });
-            node->child[1] = build(mid, rc, depth + 1);
+            g.run([&] { node->child[0] = build(first, lc, lbox, lcb, depth + 1); });
+            node->child[1] = build(mid, rc, rbox, rcb, depth + 1);
             g.wait();
         } else {
-            node->child[0] = build(first, lc, depth + 1);
-            node->child[1] = build(mid, rc, depth + 1);
+            node->child[0] = build(first, lc, lbox, lcb, depth + 1);
+            node->child[1] = build(mid, rc, rbox, rcb, depth + 1);
         }
         return node;
     }
@@ -116,7 +173,7 @@ struct SahBuilder {
 
 struct Flattener {
     const MeshView& mesh;
-    const std::vector<uint32_t>& idx;
+    const std::vector<PrimRef>& refs;
     HostBvh& bvh;
 
     int32_t ref_of(const TmpNode& c) {
@@ -125,7 +182,7 @@ struct Flattener {
             for (int i = c.first; i < c.first + c.count; ++i) {
                 bvh.tris.emplace_back();
                 Aabb b;
-                pack_triangle(mesh, idx[i], bvh.tris.data(), bvh.tris.size() - 1, b);
+                pack_triangle(mesh, refs[i].prim, bvh.tris.data(), bvh.tris.size() - 1, b);
             }
             return make_leaf_ref(first, c.count);
         }
@@ -146,20 +203,16 @@ struct Flattener {
 HostBvh build_sah_cpu(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
     cpu::Stopwatch sw;
     const int64_t n = m.triangle_count;
-    std::vector<Aabb> boxes(n);
-    std::vector<Vec3> centers(n);
-    std::vector<uint32_t> idx(n);
-    cpu::for_each_index(n, [&](int64_t i) {
-        boxes[i] = prim_box(m, static_cast<uint32_t>(i));
-        centers[i] = box_center(boxes[i]);
-        idx[i] = static_cast<uint32_t>(i);
-    });
-    SahBuilder b{boxes, centers, idx, cfg.max_leaf_size, cfg.sah_bins};
-    std::unique_ptr<TmpNode> root = b.build(0, static_cast<int>(n), 0);
+    std::vector<PrimRef> refs(n);
+    cpu::for_each_index(n, [&](int64_t i) { refs[i] = {prim_box(m, static_cast<uint32_t>(i)), static_cast<uint32_t>(i)}; });
+    Aabb box, cb;
+    bounds_of(refs, 0, static_cast<int>(n), box, cb);
+    SahBuilder b{refs, cfg.max_leaf_size, cfg.sah_bins};
+    std::unique_ptr<TmpNode> root = b.build(0, static_cast<int>(n), box, cb, 0);
     const double t_build = sw.lap_ms();
     HostBvh bvh;
     bvh.tris.reserve(n);
-    Flattener f{m, idx, bvh};
+    Flattener f{m, refs, bvh};
     if (root->leaf()) {
         f.ref_of(*root);
         bvh.nodes = {single_leaf_root(root->box, root->count)};
