@@ -65,7 +65,7 @@ def bench_scene(spec, args):
 
     # Builds.
     t0 = time.perf_counter()
-    bvh = grove.build(mesh, builder="lbvh", device="cpu")
+    bvh = grove.build(mesh, builder=args.builder, device="cpu")
     grove_build = time.perf_counter() - t0
     primary = grove.primary_rays(scene, 0, args.width, args.height)
     hits = bvh.intersect_rays(primary)
@@ -75,7 +75,7 @@ def bench_scene(spec, args):
     tmax_p = np.ascontiguousarray(primary[:, 7])
     tmax_a = np.ascontiguousarray(ao[:, 7])
     tmin_p, tmin_a = float(primary[0, 3]), 0.0
-    info = dict(scene=scene.name, triangles=mesh.triangle_count, primary=len(primary), ao=len(ao),
+    info = dict(scene=scene.name, triangles=mesh.triangle_count, primary=len(primary), ao=len(ao), builder=args.builder,
                 grove_build_ms=grove_build * 1e3, grove_build_stages_ms=bvh.stats["stages_ms"])
 
     for threads in ([args.threads] if args.threads else [0, 1]):
@@ -123,6 +123,7 @@ def main():
     ap.add_argument("--height", type=int, default=768)
     ap.add_argument("--spp", type=int, default=4, help="AO rays per primary hit")
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--builder", default="lbvh", choices=["lbvh", "sah"], help="grove's tree (default lbvh)")
     ap.add_argument("--threads", type=int, default=0, help="grove's thread count (0: all, then 1)")
     ap.add_argument("--json", help="write the numbers here")
     args = ap.parse_args()
@@ -138,7 +139,7 @@ def main():
         results.append(dict(info=info, rows=rows))
         print(f"\n{info['scene']}: {info['triangles']} triangles, {info['primary']} primary rays, "
               f"{info['ao']} AO rays ({args.spp} per hit)")
-        print(f"  build: grove LBVH {info['grove_build_ms']:.1f} ms"
+        print(f"  build: grove {info['builder']} {info['grove_build_ms']:.1f} ms"
               + (f", Embree {info['embree_build_ms']:.1f} ms" if "embree_build_ms" in info else ""))
         print(f"  {'engine':<28} {'rays':<8} {'ms':>9} {'Mrays/s':>9} {'cpu/wall':>9}")
         for r in rows:
