@@ -1,6 +1,11 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstring>
+#include <random>
+
 #include "grove/grove.hpp"
+#include "src/core/traverse.hpp"
 #include "tests/test_util.hpp"
 
 using namespace grove;
@@ -138,4 +143,54 @@ TEST(Traverse, BadRays) {
     EXPECT_THROW(validate_rays(rays.data(), 1), Error);
     rays[0] = {{0, 0, 0}, NAN, {0, 0, 1}, 1};
     EXPECT_THROW(validate_rays(rays.data(), 1), Error);
+}
+
+// The host's SSE test of both children is the scalar ray_box pair bit for bit: same mask,
+// same entry distances (including -0 and infinities), on random boxes and rays with zero,
+// tiny and huge direction components, and on flat and inverted-range boxes.
+TEST(Traverse, ChildBoxTestMatchesScalar) {
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<float> u(-10.0f, 10.0f);
+    auto pick_dir = [&]() {
+        const float choices[] = {0.0f, -0.0f, 1e-30f, -1e-30f, 1e30f};
+        std::uniform_int_distribution<int> c(0, 7);
+        const int k = c(rng);
+        return k < 5 ? choices[k] : u(rng);
+    };
+    int64_t hits = 0, checked = 0;
+    for (int i = 0; i < 200000; ++i) {
+        BvhNode n{};
+        float b[12];
+        for (float& x : b) x = u(rng);
+        if (i % 7 == 0) b[1] = b[0];  // flat slab
+        n.c0_lo_x = std::min(b[0], b[1]);
+        n.c0_hi_x = std::max(b[0], b[1]);
+        n.c0_lo_y = std::min(b[2], b[3]);
+        n.c0_hi_y = std::max(b[2], b[3]);
+        n.c0_lo_z = std::min(b[4], b[5]);
+        n.c0_hi_z = std::max(b[4], b[5]);
+        n.c1_lo_x = std::min(b[6], b[7]);
+        n.c1_hi_x = std::max(b[6], b[7]);
+        n.c1_lo_y = std::min(b[8], b[9]);
+        n.c1_hi_y = std::max(b[8], b[9]);
+        n.c1_lo_z = std::min(b[10], b[11]);
+        n.c1_hi_z = std::max(b[10], b[11]);
+        if (i % 11 == 0) std::swap(n.c1_lo_y, n.c1_hi_y);  // an inverted (empty) range
+        Ray r{};
+        r.org = {u(rng), u(rng), u(rng)};
+        r.dir = {pick_dir(), pick_dir(), pick_dir()};
+        if (r.dir.x == 0.0f && r.dir.y == 0.0f && r.dir.z == 0.0f) r.dir.x = 1.0f;
+        const RayBoxPre pre = make_ray_box_pre(r);
+        const float tmin = i % 3 == 0 ? 0.0f : std::abs(u(rng));
+        const float tmax = i % 5 == 0 ? INFINITY : tmin + std::abs(u(rng));
+        float a0, a1, s0, s1;
+        const int ma = test_children(n, pre, tmin, tmax, a0, a1);
+        const int ms = test_children_scalar(n, pre, tmin, tmax, s0, s1);
+        ASSERT_EQ(ma, ms) << "case " << i;
+        ASSERT_EQ(0, std::memcmp(&a0, &s0, 4)) << "case " << i << ": " << a0 << " vs " << s0;
+        ASSERT_EQ(0, std::memcmp(&a1, &s1, 4)) << "case " << i << ": " << a1 << " vs " << s1;
+        hits += (ma & 1) + (ma >> 1);
+        ++checked;
+    }
+    EXPECT_GT(hits, checked / 20);
 }

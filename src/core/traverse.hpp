@@ -6,6 +6,13 @@
 #include "grove/bvh.hpp"
 #include "src/core/intersect.hpp"
 
+#if !GROVE_ON_DEVICE && defined(__SSE2__)
+#include <emmintrin.h>
+#define GROVE_HOST_SSE 1
+#else
+#define GROVE_HOST_SSE 0
+#endif
+
 namespace grove {
 
 // The deepest tree a fixed-size traversal stack can hold. Builders report depth, and the
@@ -52,11 +59,52 @@ GROVE_HD bool intersect_leaf(int32_t ref, const TriLoader& load_tri, const Ray& 
 GROVE_HD Hit miss_hit(const Ray& ray) { return {ray.tmax, -1, 0.0f, 0.0f}; }
 
 // Tests both children of a node; returns a mask (bit k: child k hit) and their entry distances.
-GROVE_HD int test_children(const BvhNode& n, const RayBoxPre& pre, float tmin, float tmax, float& t0,
-                           float& t1) {
+GROVE_HD int test_children_scalar(const BvhNode& n, const RayBoxPre& pre, float tmin, float tmax, float& t0,
+                                  float& t1) {
     const bool h0 = ray_box(pre, n.c0_lo_x, n.c0_hi_x, n.c0_lo_y, n.c0_hi_y, n.c0_lo_z, n.c0_hi_z, tmin, tmax, t0);
     const bool h1 = ray_box(pre, n.c1_lo_x, n.c1_hi_x, n.c1_lo_y, n.c1_hi_y, n.c1_lo_z, n.c1_hi_z, tmin, tmax, t1);
     return (h0 ? 1 : 0) | (h1 ? 2 : 0);
+}
+
+#if GROVE_HOST_SSE
+// The same two ray_box tests, both children in the lanes of one SSE register. Every lane runs
+// ray_box's operations in its order, so the results are bit for bit those of the scalar form:
+// host min_f(a, b) is `b < a ? b : a`, which is _mm_min_ps(b, a) (max_f likewise).
+inline int test_children_sse(const BvhNode& n, const RayBoxPre& pre, float tmin, float tmax, float& t0,
+                             float& t1) {
+    const __m128 n0 = _mm_load_ps(&n.c0_lo_x);  // c0: lo.x hi.x lo.y hi.y
+    const __m128 n1 = _mm_load_ps(&n.c1_lo_x);  // c1: lo.x hi.x lo.y hi.y
+    const __m128 n2 = _mm_load_ps(&n.c0_lo_z);  // c0 lo.z hi.z, c1 lo.z hi.z
+    // Lanes: (c0 lo, c1 lo, c0 hi, c1 hi) per axis.
+    const __m128 bx = _mm_unpacklo_ps(n0, n1);
+    const __m128 by = _mm_unpackhi_ps(n0, n1);
+    const __m128 bz = _mm_shuffle_ps(n2, n2, _MM_SHUFFLE(3, 1, 2, 0));
+    const __m128 vx = _mm_mul_ps(_mm_sub_ps(bx, _mm_set1_ps(pre.org.x)), _mm_set1_ps(pre.inv_dir.x));
+    const __m128 vy = _mm_mul_ps(_mm_sub_ps(by, _mm_set1_ps(pre.org.y)), _mm_set1_ps(pre.inv_dir.y));
+    const __m128 vz = _mm_mul_ps(_mm_sub_ps(bz, _mm_set1_ps(pre.org.z)), _mm_set1_ps(pre.inv_dir.z));
+    // Lanes 0, 1 of v are (lo - org) * inv of children 0, 1; of hi(v) the (hi - org) * inv.
+    const __m128 hx = _mm_movehl_ps(vx, vx), hy = _mm_movehl_ps(vy, vy), hz = _mm_movehl_ps(vz, vz);
+    // min_f(x0, x1) = _mm_min_ps(x1, x0), and so on.
+    const __m128 nx = _mm_min_ps(hx, vx), ny = _mm_min_ps(hy, vy), nz = _mm_min_ps(hz, vz);
+    const __m128 fx = _mm_max_ps(hx, vx), fy = _mm_max_ps(hy, vy), fz = _mm_max_ps(hz, vz);
+    // tn = max_f(max_f(nx, ny), max_f(nz, tmin)); tf = min_f(min_f(fx, fy), fz) * scale.
+    const __m128 tn = _mm_max_ps(_mm_max_ps(_mm_set1_ps(tmin), nz), _mm_max_ps(ny, nx));
+    const __m128 tf = _mm_mul_ps(_mm_min_ps(fz, _mm_min_ps(fy, fx)), _mm_set1_ps(box_far_scale));
+    // tn <= min_f(tf, tmax)
+    const __m128 hit = _mm_cmple_ps(tn, _mm_min_ps(_mm_set1_ps(tmax), tf));
+    t0 = _mm_cvtss_f32(tn);
+    t1 = _mm_cvtss_f32(_mm_shuffle_ps(tn, tn, _MM_SHUFFLE(1, 1, 1, 1)));
+    return _mm_movemask_ps(hit) & 3;
+}
+#endif
+
+GROVE_HD int test_children(const BvhNode& n, const RayBoxPre& pre, float tmin, float tmax, float& t0,
+                           float& t1) {
+#if GROVE_HOST_SSE
+    return test_children_sse(n, pre, tmin, tmax, t0, t1);
+#else
+    return test_children_scalar(n, pre, tmin, tmax, t0, t1);
+#endif
 }
 
 // Stack traversal, nearer child first (Aila & Laine's order).
