@@ -533,7 +533,7 @@ def fig_python_peers(data: Data, out: Path, figures: list) -> None:
     docs = data.python_docs
     if not docs:
         return
-    fig, axes = plt.subplots(1, len(docs), figsize=(6.5 * len(docs), 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(docs), figsize=(6.5 * len(docs), 5.0), squeeze=False)
     for ax, (path, doc) in zip(axes[0], docs):
         rows = [dict(r, scene=sc["scene"]) for sc in doc["scenes"] for r in sc["rows"]]
         groups = list(OrderedDict.fromkeys((r["scene"], r["rays"]) for r in rows))
@@ -547,8 +547,10 @@ def fig_python_peers(data: Data, out: Path, figures: list) -> None:
         ax.set_xticks(x, [f"{s}\n{t}" for s, t in groups])
         ax.set_ylabel("Mrays/s (median wall clock per call)")
         tool = doc["tool"].split("/")[-1].removesuffix(".py")
-        ax.set_title(f"{tool} on {doc.get('device', '?')}", fontsize=10)
-        ax.legend(fontsize=7)
+        trees = {sc.get("builder") for sc in doc["scenes"]} - {None}
+        tree = f", grove on its {'/'.join(sorted(trees))} tree" if trees else ""
+        ax.set_title(f"{tool} on {doc.get('device', '?')}{tree}", fontsize=10)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2)
     save(fig, out, "python-peers.png",
          "grove's Python package next to a peer package on the same mesh and rays, timed as a user calls them "
          "(wall clock per call, median; see each file's protocol)", figures)
