@@ -160,21 +160,13 @@ TEST(Traverse, ChildBoxTestMatchesScalar) {
     int64_t hits = 0, checked = 0;
     for (int i = 0; i < 200000; ++i) {
         BvhNode n{};
-        float b[12];
-        for (float& x : b) x = u(rng);
-        if (i % 7 == 0) b[1] = b[0];  // flat slab
-        n.c0_lo_x = std::min(b[0], b[1]);
-        n.c0_hi_x = std::max(b[0], b[1]);
-        n.c0_lo_y = std::min(b[2], b[3]);
-        n.c0_hi_y = std::max(b[2], b[3]);
-        n.c0_lo_z = std::min(b[4], b[5]);
-        n.c0_hi_z = std::max(b[4], b[5]);
-        n.c1_lo_x = std::min(b[6], b[7]);
-        n.c1_hi_x = std::max(b[6], b[7]);
-        n.c1_lo_y = std::min(b[8], b[9]);
-        n.c1_hi_y = std::max(b[8], b[9]);
-        n.c1_lo_z = std::min(b[10], b[11]);
-        n.c1_hi_z = std::max(b[10], b[11]);
+        for (int c = 0; c < 2; ++c) {
+            float v[6];
+            for (float& x : v) x = u(rng);
+            if (i % 7 == 0) v[1] = v[0];  // a flat slab
+            set_child_box(n, c, Aabb{{std::min(v[0], v[1]), std::min(v[2], v[3]), std::min(v[4], v[5])},
+                                     {std::max(v[0], v[1]), std::max(v[2], v[3]), std::max(v[4], v[5])}});
+        }
         if (i % 11 == 0) std::swap(n.c1_lo_y, n.c1_hi_y);  // an inverted (empty) range
         Ray r{};
         r.org = {u(rng), u(rng), u(rng)};
