@@ -57,6 +57,16 @@ struct alignas(16) BoxSlot {
     int32_t aux;
 };
 
+// The two children of a node in order (child 0 first), from the arriving child's box and
+// reference on `side` and the record its sibling left.
+struct ChildPair {
+    Aabb b0, b1;
+    int32_t r0, r1;
+};
+GROVE_HD ChildPair order_children(int side, const Aabb& box, int32_t ref, BoxSlot other) {
+    return side == 0 ? ChildPair{box, other.box, ref, other.ref} : ChildPair{other.box, box, other.ref, ref};
+}
+
 // Per internal node, read by the climb in one 16-byte load next to (not after) its atomic.
 struct alignas(16) KarrasInfo {
     int32_t first, last;  // key range
@@ -148,14 +158,11 @@ GROVE_HD void karras_climb(const KarrasArrays& k, int max_leaf, BvhNode* out, in
         const int32_t oi = k.out_index[node];
         k.slot[2 * node + side] = BoxSlot{box, ref, 0};
         if (visit(node, info) == 0) return;
-        const BoxSlot other = k.slot[2 * node + 1 - side];
-        const Aabb b0 = side == 0 ? box : other.box;
-        const Aabb b1 = side == 0 ? other.box : box;
-        const int32_t r0 = side == 0 ? ref : other.ref;
-        const int32_t r1 = side == 0 ? other.ref : ref;
-        box = merge(b0, b1);
+        const BoxSlot other = k.slot[2 * node + 1 - side];  // one record, two 16-byte loads
+        const ChildPair c = order_children(side, box, ref, other);
+        box = merge(c.b0, c.b1);
         ref = karras_output_ref(info.first, info.last, oi, max_leaf);
-        if (!is_leaf_ref(ref)) write_node(out, oi, make_node(b0, b1, r0, r1));
+        if (!is_leaf_ref(ref)) write_node(out, oi, make_node(c.b0, c.b1, c.r0, c.r1));
         up = info.up;
     }
 }
@@ -200,25 +207,21 @@ GROVE_HD void apetrei_step(const MeshView& m, const Key* keys, const uint32_t* i
     for (;;) {
         const ApetreiParent p = apetrei_parent(keys, n, first, last);
         const int side = p.is_right_child ? 1 : 0;
-        const int slot = 2 * p.split + side;
-        a.slot[slot] = BoxSlot{box, ref, side == 0 ? first : last};
+        a.slot[2 * p.split + side] = BoxSlot{box, ref, side == 0 ? first : last};
         if (atomic_visit(&a.visits[p.split]) == 0) return;
         const BoxSlot other = a.slot[2 * p.split + 1 - side];
-        const Aabb b0 = side == 0 ? box : other.box;
-        const Aabb b1 = side == 0 ? other.box : box;
-        const int32_t r0 = side == 0 ? ref : other.ref;
-        const int32_t r1 = side == 0 ? other.ref : ref;
+        const ChildPair c = order_children(side, box, ref, other);
         if (side == 0) last = other.aux; else first = other.aux;
-        box = merge(b0, b1);
+        box = merge(c.b0, c.b1);
         const int size = last - first + 1;
         if (first == 0 && last == n - 1) {
-            write_node(out, 0, make_node(b0, b1, r0, r1));
+            write_node(out, 0, make_node(c.b0, c.b1, c.r0, c.r1));
             mark_unused_slot(out[p.split + 1]);
             return;
         }
         if (size > max_leaf) {
             ref = p.split + 1;
-            write_node(out, ref, make_node(b0, b1, r0, r1));
+            write_node(out, ref, make_node(c.b0, c.b1, c.r0, c.r1));
         } else {
             ref = make_leaf_ref(first, size);
             mark_unused_slot(out[p.split + 1]);
