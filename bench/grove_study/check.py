@@ -90,11 +90,18 @@ def check_python_comparison(doc: dict) -> list[str]:
     study schema, but the same provenance (commit, date, device) and rows that add up."""
     errs = [f"(top): missing {k!r}" for k in ("tool", "commit", "date", "device", "protocol", "scenes")
             if k not in doc]
-    for i, sc in enumerate(doc.get("scenes", [])):
-        rows = sc.get("rows", [])
-        if not rows:
+    scenes = doc.get("scenes", [])
+    if not isinstance(scenes, list):
+        return errs + ["scenes: not a list"]
+    for i, sc in enumerate(scenes):
+        rows = sc.get("rows") if isinstance(sc, dict) else None
+        if not isinstance(rows, list) or not rows:
             errs.append(f"scenes/{i}: no rows")
+            continue
         for j, r in enumerate(rows):
+            if not isinstance(r, dict):
+                errs.append(f"scenes/{i}/rows/{j}: not an object")
+                continue
             for k in ("engine", "rays", "n", "ms", "mrays"):
                 if k not in r:
                     errs.append(f"scenes/{i}/rows/{j}: missing {k!r}")

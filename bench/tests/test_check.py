@@ -71,3 +71,18 @@ def test_committed_results(path):
     if path is None:
         pytest.skip("no committed results files yet")
     assert check.check_file(path) == []
+
+
+def test_python_comparison_files(tmp_path):
+    """Files of bench/python_vs_*.py: provenance present, mrays = n / ms, malformed rows reported."""
+    row = {"engine": "grove", "rays": "primary", "n": 1000, "ms": 2.0, "mrays": 0.5}
+    doc = {"tool": "bench/python_vs_peer.py", "commit": "0" * 40, "date": "2026-01-01T00:00:00Z", "device": "cpu",
+           "protocol": {}, "scenes": [{"scene": "s", "rows": [row]}]}
+    assert check.check_file(write(tmp_path, doc)) == []
+    bad = dict(doc, scenes=[{"scene": "s", "rows": [dict(row, mrays=5.0), "x"]}, 3])
+    del bad["commit"]
+    errs = check.check_file(write(tmp_path, bad))
+    assert any("commit" in e for e in errs)
+    assert any("mrays is not n / ms" in e for e in errs)
+    assert any("rows/1: not an object" in e for e in errs)
+    assert any("scenes/1: no rows" in e for e in errs)
