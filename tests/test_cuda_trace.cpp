@@ -161,6 +161,40 @@ TEST(CudaTrace, RayGenerationIsBitIdentical) {
     }
 }
 
+TEST(CudaTrace, RaySortMatchesTheCpu) {
+    REQUIRE_GPU();
+    const Scene s = load_scene("terrain:50000");
+    const Accel a(s.mesh);
+    const CameraFrame cam = make_camera(s.views[0], 160, 120, s.near_t, s.far_t);
+    const std::vector<Ray> primary = generate_primary_rays(cam);
+    std::vector<Ray> rays = generate_secondary_rays(s.mesh.view(), primary, a.trace(primary, false),
+                                                    secondary_params(s, RayType::ao, 0));
+    const auto extra = test::random_rays(s.mesh, 5000, 9);
+    rays.insert(rays.end(), extra.begin(), extra.end());
+    const int64_t n = static_cast<int64_t>(rays.size());
+    const Aabb box = mesh_bounds(s.mesh.view());
+    std::vector<Ray> cpu_sorted(n);
+    std::vector<int32_t> cpu_order(n);
+    sort_rays(rays.data(), n, box, cpu_sorted.data(), cpu_order.data());
+    cuda::DeviceBuffer dr, ds, dord, scratch, dh, dback;
+    upload(dr, rays);
+    ds.reserve(sizeof(Ray) * n);
+    dord.reserve(sizeof(int32_t) * n);
+    cuda::sort_rays(dr.as<Ray>(), n, box, ds.as<Ray>(), dord.as<int32_t>(), scratch);
+    EXPECT_EQ(download<int32_t>(dord, n), cpu_order);
+    const auto gpu_sorted = download<Ray>(ds, n);
+    EXPECT_EQ(0, std::memcmp(cpu_sorted.data(), gpu_sorted.data(), sizeof(Ray) * n));
+    // Traced sorted on the GPU and put back: the unsorted CPU answer.
+    cuda::DeviceBvh db;
+    db.upload(a.host_bvh());
+    dh.reserve(sizeof(Hit) * n);
+    dback.reserve(sizeof(Hit) * n);
+    cuda::trace(db.view(), ds.as<Ray>(), dh.as<Hit>(), n, false, "");
+    cuda::unsort_hits(dh.as<Hit>(), dord.as<int32_t>(), n, dback.as<Hit>());
+    GROVE_CUDA_CHECK(cudaDeviceSynchronize());
+    EXPECT_TRUE(test::same_closest(s.mesh, rays, a.trace(rays, false), download<Hit>(dback, n), 2e-5f, 1e-4f));
+}
+
 TEST(CudaTrace, StandardScenesAtTheirViews) {
     REQUIRE_GPU();
     if (!test::scenes_dir()) GTEST_SKIP() << "no standard scene folder";

@@ -1,10 +1,12 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <algorithm>
 #include <cstring>
 
 #include "grove/grove.hpp"
 #include "src/core/raygen.hpp"
+#include "src/core/raysort.hpp"
 #include "tests/test_util.hpp"
 
 using namespace grove;
@@ -64,6 +66,64 @@ TEST(Rays, SecondaryRaysAreCosineWeightedAroundTheFacingNormal) {
     // Deterministic.
     const auto again = generate_secondary_rays(m.view(), prim, hits, p);
     EXPECT_EQ(0, std::memcmp(rays.data(), again.data(), rays.size() * sizeof(Ray)));
+}
+
+TEST(Rays, SortIsAPermutationInKeyOrderAndHitsComeBack) {
+    const Scene s = load_scene("terrain:20000");
+    const Accel a(s.mesh);
+    const CameraFrame cam = make_camera(s.views[0], 96, 64, s.near_t, s.far_t);
+    const std::vector<Ray> primary = generate_primary_rays(cam);
+    const std::vector<Hit> ph = a.trace(primary, false);
+    std::vector<Ray> rays = generate_secondary_rays(s.mesh.view(), primary, ph, secondary_params(s, RayType::diffuse, 0));
+    const auto extra = test::random_rays(s.mesh, 3000, 5);  // random origins, outside the box too
+    rays.insert(rays.end(), extra.begin(), extra.end());
+    const int64_t n = static_cast<int64_t>(rays.size());
+    const Aabb box = mesh_bounds(s.mesh.view());
+    std::vector<Ray> sorted(n);
+    std::vector<int32_t> order(n);
+    sort_rays(rays.data(), n, box, sorted.data(), order.data());
+    const MortonFrame f = make_morton_frame(box, 10);
+    std::vector<char> seen(n, 0);
+    for (int64_t k = 0; k < n; ++k) {
+        ASSERT_GE(order[k], 0);
+        ASSERT_LT(order[k], n);
+        ASSERT_FALSE(seen[order[k]]) << "index " << order[k] << " twice";
+        seen[order[k]] = 1;
+        ASSERT_EQ(0, std::memcmp(&sorted[k], &rays[order[k]], sizeof(Ray)));
+        if (k) {
+            const uint64_t ka = ray_sort_key(rays[order[k - 1]], f), kb = ray_sort_key(rays[order[k]], f);
+            ASSERT_LE(ka, kb);
+            if (ka == kb) {
+                ASSERT_LT(order[k - 1], order[k]) << "not stable";
+            }
+        }
+    }
+    // Tracing sorted rays and unsorting the hits gives the unsorted result exactly.
+    const std::vector<Hit> direct = a.trace(rays, false);
+    const std::vector<Hit> hs = a.trace(sorted, false);
+    std::vector<Hit> back(n);
+    unsort_hits(hs.data(), order.data(), n, back.data());
+    EXPECT_EQ(0, std::memcmp(direct.data(), back.data(), sizeof(Hit) * n));
+    // Sorting makes neighbours alike: the mean direction change between consecutive rays drops.
+    auto mean_step = [](const std::vector<Ray>& v) {
+        double d = 0;
+        for (size_t k = 1; k < v.size(); ++k) d += length(v[k].dir - v[k - 1].dir);
+        return d / (v.size() - 1);
+    };
+    const std::vector<Ray> sec(rays.begin(), rays.end() - 3001);
+    std::vector<Ray> sec_sorted(sec.size());
+    std::vector<int32_t> sec_order(sec.size());
+    sort_rays(sec.data(), static_cast<int64_t>(sec.size()), box, sec_sorted.data(), sec_order.data());
+    EXPECT_LT(mean_step(sec_sorted), 0.5 * mean_step(sec));
+    EXPECT_THROW(sort_rays(rays.data(), n, box, rays.data(), order.data()), Error);
+    sort_rays(rays.data(), 0, box, nullptr, nullptr);  // nothing to do
+    // A NaN origin or a zero direction still gets a key (the tracer rejects such rays later).
+    const std::vector<Ray> odd = {{{NAN, 0, 0}, 0, {0, 0, 1}, INFINITY}, {{0, 0, 0}, 0, {0, 0, 0}, 1}, rays[0]};
+    std::vector<Ray> odd_sorted(3);
+    std::vector<int32_t> odd_order(3);
+    sort_rays(odd.data(), 3, box, odd_sorted.data(), odd_order.data());
+    std::sort(odd_order.begin(), odd_order.end());
+    EXPECT_EQ(odd_order, (std::vector<int32_t>{0, 1, 2}));
 }
 
 TEST(Scenes, GeneratorsAreDeterministicAndSized) {

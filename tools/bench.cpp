@@ -125,6 +125,15 @@ public:
             rays_ = generate_secondary_rays(mesh_, primary_, hits, p);
         }
         hits_.assign(rays_.size(), Hit{});
+        base_.clear();
+        order_.clear();
+    }
+    double sort_rays(const Aabb& box) override {
+        if (base_.empty()) base_ = rays_;
+        order_.resize(base_.size());
+        const auto t0 = std::chrono::steady_clock::now();
+        grove::sort_rays(base_.data(), static_cast<int64_t>(base_.size()), box, rays_.data(), order_.data());
+        return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     }
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
         const auto t0 = std::chrono::steady_clock::now();
@@ -132,12 +141,18 @@ public:
                   parse_cpu_kernel(kernel));
         return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     }
-    std::vector<Hit> hits() const override { return hits_; }
+    std::vector<Hit> hits() override {
+        if (order_.empty()) return hits_;
+        std::vector<Hit> h(hits_.size());
+        unsort_hits(hits_.data(), order_.data(), static_cast<int64_t>(h.size()), h.data());
+        return h;
+    }
 
 private:
     MeshView mesh_;
     HostBvh bvh_;
-    std::vector<Ray> primary_, rays_;
+    std::vector<Ray> primary_, rays_, base_;  // base_: the generated order, once sorted
+    std::vector<int32_t> order_;
     std::vector<Hit> hits_;
 };
 
@@ -230,21 +245,31 @@ nlohmann::ordered_json run(const Options& opt_in) {
         const int h = opt.height ? opt.height : (gpu ? s.height : 192);
         const int nviews = opt.max_views > 0 ? std::min<int>(opt.max_views, static_cast<int>(s.views.size()))
                                              : static_cast<int>(s.views.size());
+        const Aabb scene_box = mesh_bounds(s.mesh.view());
         std::vector<std::string> view_names;
         for (int v = 0; v < nviews; ++v) view_names.push_back(s.views[v].name);
         for (const auto& rt : opt.ray_types) {
             const RayType type = parse_ray_type(rt);
             const bool any_hit = type == RayType::ao;
             for (const auto& kernel : opt.kernels)
-                for (const auto& mode : opt.modes) {
+                for (const auto& mode : opt.modes)
+                for (const auto& order : opt.ray_orders) {
                     if (mode != "same" && mode != "fresh") throw Error("unknown mode '" + mode + "' (same or fresh)");
-                    progress(fmt::format("{}: trace {} {} {} ({} views, {}x{})", s.name, rt, kernel, mode, nviews, w, h));
-                    std::vector<double> total_ms(opt.repeat, 0.0);
+                    if (order != "unsorted" && order != "sorted")
+                        throw Error("unknown ray order '" + order + "' (unsorted or sorted)");
+                    const bool sorted = order == "sorted";
+                    progress(fmt::format("{}: trace {} {} {}{} ({} views, {}x{})", s.name, rt, kernel, mode,
+                                         sorted ? " sorted" : "", nviews, w, h));
+                    std::vector<double> total_ms(opt.repeat, 0.0), sort_ms(opt.repeat, 0.0);
                     int64_t rays = 0, hit = 0;
                     uint64_t checksum = 1469598103934665603ull;
                     for (int v = 0; v < nviews; ++v) {
                         const CameraFrame cam = make_camera(s.views[v], w, h, s.near_t, s.far_t);
                         be->prepare_rays(s, cam, type, static_cast<uint32_t>(v), opt.samples);
+                        if (sorted) {
+                            for (int r = 0; r < opt.warmup; ++r) be->sort_rays(scene_box);
+                            for (int r = 0; r < opt.repeat; ++r) sort_ms[r] += be->sort_rays(scene_box);
+                        }
                         for (int r = 0; r < opt.warmup; ++r) be->trace_ms(kernel, any_hit, mode == "fresh");
                         for (int r = 0; r < opt.repeat; ++r) total_ms[r] += be->trace_ms(kernel, any_hit, mode == "fresh");
                         const std::vector<Hit> hv = be->hits();
@@ -254,15 +279,17 @@ nlohmann::ordered_json run(const Options& opt_in) {
                     }
                     std::vector<double> mrays;
                     for (double ms : total_ms) mrays.push_back(ms > 0 ? rays / ms / 1e3 : 0.0);
-                    out["trace"].push_back({{"scene", s.name}, {"views", view_names}, {"kernel", kernel},
-                                            {"ray_type", rt}, {"mode", mode}, {"rays", rays},
+                    nlohmann::ordered_json rec = {{"scene", s.name}, {"views", view_names}, {"kernel", kernel},
+                                            {"ray_type", rt}, {"mode", mode}, {"ray_order", order}, {"rays", rays},
                                             {"width", w}, {"height", h}, {"samples", opt.samples},
                                             {"builder", to_string(cfg.builder)},
                                             {"launch", be->launch_meta(kernel)},
                                             {"ms", to_json(summarize(total_ms))},
                                             {"mrays_per_s", to_json(summarize(mrays))},
                                             {"hit_fraction", rays ? static_cast<double>(hit) / rays : 0.0},
-                                            {"checksum", fmt::format("{:016x}", checksum)}});
+                                            {"checksum", fmt::format("{:016x}", checksum)}};
+                    if (sorted) rec["sort_ms"] = to_json(summarize(sort_ms));
+                    out["trace"].push_back(rec);
                 }
         }
         }
@@ -293,13 +320,13 @@ void print_table(const nlohmann::ordered_json& r) {
         }
     }
     if (!r["trace"].empty()) {
-        fmt::print("\n{:<22} {:<8} {:<5} {:<22} {:<6} {:>11} {:>10} {:>21} {:>6}\n", "scene", "rays", "tree", "kernel",
-                   "mode", "count", "Mrays/s", "95% CI", "hit");
+        fmt::print("\n{:<22} {:<8} {:<5} {:<22} {:<6} {:<8} {:>11} {:>10} {:>21} {:>6}\n", "scene", "rays", "tree",
+                   "kernel", "mode", "order", "count", "Mrays/s", "95% CI", "hit");
         for (const auto& t : r["trace"]) {
             const auto& m = t["mrays_per_s"];
-            fmt::print("{:<22} {:<8} {:<5} {:<22} {:<6} {:>11} {:>10.1f} {:>21} {:>6.3f}\n", t["scene"].get<std::string>(),
-                       t["ray_type"].get<std::string>(), t["builder"].get<std::string>(), t["kernel"].get<std::string>(),
-                       t["mode"].get<std::string>(),
+            fmt::print("{:<22} {:<8} {:<5} {:<22} {:<6} {:<8} {:>11} {:>10.1f} {:>21} {:>6.3f}\n",
+                       t["scene"].get<std::string>(), t["ray_type"].get<std::string>(), t["builder"].get<std::string>(),
+                       t["kernel"].get<std::string>(), t["mode"].get<std::string>(), t.value("ray_order", "unsorted"),
                        t["rays"].get<int64_t>(), m["median"].get<double>(),
                        fmt::format("[{:.1f}, {:.1f}]", m["ci_low"].get<double>(), m["ci_high"].get<double>()),
                        t["hit_fraction"].get<double>());

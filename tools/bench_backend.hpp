@@ -27,7 +27,10 @@ public:
     virtual void prepare_rays(const Scene& s, const CameraFrame& cam, RayType type, uint32_t view, int samples) = 0;
     // The trace alone; `fresh` flushes the L2 first (outside the timed region).
     virtual double trace_ms(const std::string& kernel, bool any_hit, bool fresh) = 0;
-    virtual std::vector<Hit> hits() const = 0;
+    // Reorders the prepared batch by grove::sort_rays (from the batch as generated, so every call
+    // does the same work) and returns the sort's time in ms; hits() stays in the generated order.
+    virtual double sort_rays(const Aabb& scene_box) = 0;
+    virtual std::vector<Hit> hits() = 0;
     virtual nlohmann::ordered_json launch_meta(const std::string& /*kernel*/) const { return nlohmann::ordered_json::object(); }
 };
 

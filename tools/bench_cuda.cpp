@@ -82,7 +82,24 @@ public:
                                           scratch_, stream_);
         }
         hits_.reserve(sizeof(Hit) * std::max<int64_t>(1, n_));
+        sorted_ = false;
         GROVE_CUDA_CHECK(cudaStreamSynchronize(stream_));
+    }
+    double sort_rays(const Aabb& box) override {
+        if (!sorted_) {  // keep the generated batch; grow the buffers before any timing
+            base_.reserve(sizeof(Ray) * std::max<int64_t>(1, n_));
+            order_.reserve(sizeof(int32_t) * std::max<int64_t>(1, n_));
+            sort_scratch_.reserve(std::max<size_t>(1, cuda::sort_rays_scratch_bytes(n_)));
+            if (n_) GROVE_CUDA_CHECK(cudaMemcpyAsync(base_.data(), rays_.data(), sizeof(Ray) * n_, cudaMemcpyDeviceToDevice, stream_));
+            sorted_ = true;
+        }
+        GROVE_CUDA_CHECK(cudaEventRecord(e0_, stream_));
+        cuda::sort_rays(base_.as<Ray>(), n_, box, rays_.as<Ray>(), order_.as<int32_t>(), sort_scratch_, stream_);
+        GROVE_CUDA_CHECK(cudaEventRecord(e1_, stream_));
+        GROVE_CUDA_CHECK(cudaEventSynchronize(e1_));
+        float ms = 0;
+        GROVE_CUDA_CHECK(cudaEventElapsedTime(&ms, e0_, e1_));
+        return ms;
     }
     double trace_ms(const std::string& kernel, bool any_hit, bool fresh) override {
         if (fresh) GROVE_CUDA_CHECK(cudaMemsetAsync(flush_.data(), fresh_byte_++, flush_.size(), stream_));
@@ -94,9 +111,17 @@ public:
         GROVE_CUDA_CHECK(cudaEventElapsedTime(&ms, e0_, e1_));
         return ms;
     }
-    std::vector<Hit> hits() const override {
+    std::vector<Hit> hits() override {
         std::vector<Hit> h(n_);
-        if (n_) GROVE_CUDA_CHECK(cudaMemcpy(h.data(), hits_.data(), sizeof(Hit) * n_, cudaMemcpyDeviceToHost));
+        if (!n_) return h;
+        const void* src = hits_.data();
+        if (sorted_) {
+            unsorted_hits_.reserve(sizeof(Hit) * n_);
+            cuda::unsort_hits(hits_.as<Hit>(), order_.as<int32_t>(), n_, unsorted_hits_.as<Hit>(), stream_);
+            src = unsorted_hits_.data();
+        }
+        GROVE_CUDA_CHECK(cudaMemcpyAsync(h.data(), src, sizeof(Hit) * n_, cudaMemcpyDeviceToHost, stream_));
+        GROVE_CUDA_CHECK(cudaStreamSynchronize(stream_));
         return h;
     }
     nlohmann::ordered_json launch_meta(const std::string&) const override {
@@ -113,6 +138,8 @@ private:
     cuda::BuildWorkspace ws_;
     cuda::DeviceBvh bvh_;
     cuda::DeviceBuffer primary_, phits_, rays_, hits_, scratch_, flush_;
+    cuda::DeviceBuffer base_, order_, sort_scratch_, unsorted_hits_;  // the ray sort's
+    bool sorted_ = false;
     int64_t n_ = 0;
     int fresh_byte_ = 0;
     cuda::TraceLaunch last_launch_;

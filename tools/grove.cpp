@@ -157,6 +157,9 @@ int main(int argc, char** argv) {
         ->delimiter(',');
     bch->add_option("--rays", bo.ray_types, "ray types: primary, ao, diffuse")->delimiter(',');
     bch->add_option("--mode", bo.modes, "same (re-trace one batch) or fresh (L2 flushed)")->delimiter(',');
+    bch->add_option("--order", bo.ray_orders, "ray order: unsorted (as generated) or sorted (6-D Morton, timed apart)")
+        ->delimiter(',')
+        ->check(CLI::IsMember({"unsorted", "sorted"}));
     bch->add_option("--blocks", bo.block_counts, "block counts for the build scaling sweep")->delimiter(',');
     bch->add_option("--width", bo.width, "image width");
     bch->add_option("--height", bo.height, "image height");
@@ -236,7 +239,7 @@ int main(int argc, char** argv) {
         if (*bch && !study_path.empty()) {
             // A study sets everything a part measures; only the protocol may be overridden here.
             for (const char* name : {"scenes", "--builder", "--variant", "--bits", "--kernel", "--rays", "--mode",
-                                     "--blocks", "--leaf-size", "--build-only", "--trace-only"})
+                                     "--order", "--blocks", "--leaf-size", "--build-only", "--trace-only"})
                 if (bch->count(name)) {
                     fmt::print(stderr, "grove: error: {} cannot be combined with --study (set it in the study)\n",
                                name);

@@ -62,7 +62,8 @@ json toml_to_json(const toml::node& n, const std::string& path, Lines& lines, co
 const std::vector<std::string> part_keys = {"name",     "description", "scenes",     "device",     "builders",
                                             "variants", "key_bits",    "blocks",     "kernels",    "ray_types",
                                             "modes",    "views",       "width",      "height",     "samples",
-                                            "warmup",   "repeat",      "build_only", "trace_only", "leaf_size"};
+                                            "warmup",   "repeat",      "build_only", "trace_only", "leaf_size",
+                                            "ray_orders"};
 const std::vector<std::string> study_keys = {"name", "description", "defaults", "parts"};
 
 std::string join(const std::vector<std::string>& v, const char* sep = ", ") {
@@ -243,6 +244,7 @@ Part parse_part(const json& part, const json& defaults, size_t index, const std:
     }
     if (auto [v, k] = get("ray_types"); v) o.ray_types = rd.strings(*v, k, {"primary", "ao", "diffuse"});
     if (auto [v, k] = get("modes"); v) o.modes = rd.strings(*v, k, {"same", "fresh"});
+    if (auto [v, k] = get("ray_orders"); v) o.ray_orders = rd.strings(*v, k, {"unsorted", "sorted"});
     if (auto [v, k] = get("views"); v) o.max_views = rd.integer(*v, k, 0, 1000);
     if (auto [v, k] = get("width"); v) o.width = rd.integer(*v, k, 1, 16384);
     if (auto [v, k] = get("height"); v) o.height = rd.integer(*v, k, 1, 16384);
@@ -365,6 +367,7 @@ ojson describe(const Part& p) {
             {"kernels", o.kernels},
             {"ray_types", o.ray_types},
             {"modes", o.modes},
+            {"ray_orders", o.ray_orders},
             {"views", o.max_views},
             {"width", opt_int(o.width, 0)},
             {"height", opt_int(o.height, 0)},

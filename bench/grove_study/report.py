@@ -98,7 +98,12 @@ class Data:
             for r in doc.get("build", []):
                 self.builds.append(dict(r, _device=dev, _source=path))
             for r in doc.get("trace", []):
-                self.traces.append(dict(r, _device=dev, _source=path))
+                r = dict(r, _device=dev, _source=path)
+                # Sorted batches are another experiment: they get a mode of their own ("same+sorted"),
+                # so figures, tables and peer comparisons (peers traced unsorted rays) keep them apart.
+                if "peer" not in r and r.get("ray_order", "unsorted") == "sorted":
+                    r["mode"] = f"{r['mode']}+sorted"
+                self.traces.append(r)
         # Peer records come with their own device; labels name the device only when grove's differ.
         self.devices = list(OrderedDict.fromkeys(r["_device"] for r in self.builds + self.traces if "peer" not in r))
         self.multi_device = len(self.devices) > 1
@@ -349,7 +354,7 @@ def fig_kernels(data: Data, out: Path, figures: list) -> None:
     fams: dict[tuple, list[dict]] = defaultdict(list)
     for r in traces:
         fams[(kernel_family(r["kernel"]), r["mode"])].append(r)
-    order = {"stack": 0, "stackless": 1, "other": 2, "same": 0, "fresh": 1}
+    order = {"stack": 0, "stackless": 1, "other": 2, "same": 0, "fresh": 1, "same+sorted": 2, "fresh+sorted": 3}
     for (fam, mode), recs in sorted(fams.items(), key=lambda kv: (order[kv[0][0]], order[kv[0][1]])):
         rows = list(OrderedDict.fromkeys((r["_device"], r["scene"]) for r in recs))
         cols = [t for t in ("primary", "ao", "diffuse") if any(r["ray_type"] == t for r in recs)]
@@ -377,7 +382,7 @@ def fig_kernels(data: Data, out: Path, figures: list) -> None:
                 ax.grid(True, axis="y", alpha=0.3)
         fig.suptitle(f"{fam} kernels, {mode} mode: Mrays/s per run")
         fig_no = {"stack": "Fig. 5", "stackless": "Fig. 6"}.get(fam)
-        save(fig, out, f"kernels-{fam}-{mode}.png",
+        save(fig, out, f"kernels-{fam}-{mode.replace('+', '-')}.png",
              f"Mrays/s of the {fam} kernels, one box per kernel from the raw samples (each sample: all views "
              f"summed), rows scenes, columns ray types, {mode} mode"
              + (f" (seed report {fig_no})." if fig_no else "."), figures)
@@ -457,7 +462,8 @@ def fig_throughput(data: Data, out: Path, figures: list) -> None:
 
 
 def best_grove_trace(data: Data, scene: str, ray_type: str, mode: str | None) -> dict | None:
-    cands = [r for r in data.grove_traces() if r["scene"] == scene and r["ray_type"] == ray_type]
+    cands = [r for r in data.grove_traces() if r["scene"] == scene and r["ray_type"] == ray_type
+             and not r["mode"].endswith("+sorted")]
     same_mode = [r for r in cands if r["mode"] == mode]
     cands = same_mode or cands
     return max(cands, key=lambda r: r["mrays_per_s"]["median"]) if cands else None

@@ -18,6 +18,7 @@ EXPECTED = [
     *[f"scaling-{s}-lbvh-{v}-30.png" for s in ("terrain_3000", "terrain_12000", "hairball_3000", "hairball_12000")
       for v in ("baseline", "fused")],
     "kernels-stack-same.png", "kernels-stack-fresh.png", "kernels-stackless-same.png", "kernels-stackless-fresh.png",
+    "kernels-stack-same-sorted.png",
     "throughput.png", "qq.png", "peers.png", "python-peers.png",
 ]
 

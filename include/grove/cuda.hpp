@@ -121,6 +121,13 @@ int64_t generate_secondary_rays(const MeshView& device_mesh, const Ray* primary,
                                 const SecondaryParams& p, Ray* out, DeviceBuffer& scratch,
                                 cudaStream_t stream = nullptr);
 
+// Ray sorting (see grove::sort_rays): the same stable order as the CPU. order[k] is the input
+// index of out[k]; scratch grows to sort_rays_scratch_bytes(n) when smaller (reserve it
+// before timing). unsort_hits puts hits back in the input order: out[order[k]] = hits[k].
+size_t sort_rays_scratch_bytes(int64_t n);
+void sort_rays(const Ray* rays, int64_t n, const Aabb& scene_box, Ray* out, int32_t* order, DeviceBuffer& scratch,
+               cudaStream_t stream = nullptr);
+void unsort_hits(const Hit* hits, const int32_t* order, int64_t n, Hit* out, cudaStream_t stream = nullptr);
 // Device-to-device copy bandwidth (bytes read + written per second), for the floor.
 double measure_copy_bandwidth(size_t bytes = size_t(1) << 30);
 

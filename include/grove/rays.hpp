@@ -41,4 +41,11 @@ std::vector<Ray> generate_secondary_rays(const MeshView& mesh, const std::vector
                                          const std::vector<Hit>& hits, const SecondaryParams& params,
                                          std::vector<int32_t>* source_pixel = nullptr);
 
+// Ray sorting for coherence (Aila & Laine 2009's framework, there on the CPU): a stable sort
+// by a 60-bit 6-D Morton key of direction and origin (src/core/raysort.hpp), origins in
+// scene_box. order[k] is the input index of out[k]; both backends give the same order.
+void sort_rays(const Ray* rays, int64_t n, const Aabb& scene_box, Ray* out, int32_t* order);
+// Back to the input order: out[order[k]] = hits[k].
+void unsort_hits(const Hit* hits, const int32_t* order, int64_t n, Hit* out);
+
 }  // namespace grove

@@ -1,12 +1,17 @@
 // CPU ray generation on the shared bodies in src/core/raygen.hpp.
 #include <array>
 #include <cmath>
+#include <cstdint>
+#include <utility>
+
+#include <tbb/parallel_sort.h>
 
 #include "grove/error.hpp"
 #include "grove/rays.hpp"
 #include "grove/scene.hpp"
 #include "src/core/lbvh.hpp"
 #include "src/core/raygen.hpp"
+#include "src/core/raysort.hpp"
 #include "src/cpu/parallel.hpp"
 
 namespace grove {
@@ -90,6 +95,28 @@ std::vector<Ray> generate_secondary_rays(const MeshView& mesh, const std::vector
         if (source_pixel) (*source_pixel)[offset[i]] = static_cast<int32_t>(i);
     });
     return out;
+}
+
+void sort_rays(const Ray* rays, int64_t n, const Aabb& scene_box, Ray* out, int32_t* order) {
+    if (n < 0 || n > INT32_MAX) throw Error("sort_rays: the ray count must be in [0, 2^31)");
+    if (n == 0) return;
+    if (!rays || !out || !order) throw Error("sort_rays: null pointer");
+    if (rays == out) throw Error("sort_rays: out must not alias the input");
+    const MortonFrame f = make_morton_frame(scene_box, 10);
+    // (key, index) pairs are all distinct, so the unstable parallel sort gives the stable order.
+    std::vector<std::pair<uint64_t, int32_t>> keyed(n);
+    cpu::for_each_index(n, [&](int64_t i) { keyed[i] = {ray_sort_key(rays[i], f), static_cast<int32_t>(i)}; });
+    tbb::parallel_sort(keyed.begin(), keyed.end());
+    cpu::for_each_index(n, [&](int64_t k) {
+        order[k] = keyed[k].second;
+        out[k] = rays[keyed[k].second];
+    });
+}
+
+void unsort_hits(const Hit* hits, const int32_t* order, int64_t n, Hit* out) {
+    if (n <= 0) return;
+    if (hits == out) throw Error("unsort_hits: out must not alias the input");
+    cpu::for_each_index(n, [&](int64_t k) { out[order[k]] = hits[k]; });
 }
 
 }  // namespace grove
