@@ -38,7 +38,7 @@ __all__ = [
     "Bvh", "GroveError", "Hits", "Mesh", "Scene", "View", "build", "built_with_cuda",
     "cuda_available", "find_standard_scenes", "kernel_names", "load", "load_scene", "num_threads",
     "primary_rays", "read_hits", "read_rays", "render", "render_ao", "secondary_rays",
-    "set_num_threads", "standard_scene_names", "write_hits", "write_png", "write_rays",
+    "set_num_threads", "sort_rays", "standard_scene_names", "write_hits", "write_png", "write_rays",
 ]
 
 GroveError = _grove.GroveError
@@ -275,6 +275,17 @@ def secondary_rays(scene, rays, hits, kind="ao", samples=32, view=0, *, stream=N
     t, prim = _prepare(hits[0]), _prepare(hits[1])
     return _grove._secondary_rays(scene, rays, t, prim, kind, samples, view, _stream(rays, stream),
                                   _framework(rays))
+
+
+def sort_rays(rays, bounds, *, stream=None):
+    """Reorders (N, 8) rays for coherence by a 6-D Morton key of direction and origin (Aila &
+    Laine's ray sorting), origins taken within bounds (a Scene or Mesh, or (lo, hi)). Returns
+    (sorted_rays, order), on the rays' device: sorted_rays[k] = rays[order[k]], and results of
+    the sorted batch go back with out[order] = result. The order is the same on CPU and GPU."""
+    lo, hi = bounds.bounds if hasattr(bounds, "bounds") else bounds
+    rays = _prepare(rays)
+    return _grove._sort_rays(rays, tuple(float(x) for x in lo), tuple(float(x) for x in hi),
+                             _stream(rays, stream), _framework(rays))
 
 
 def render(scene, bvh, view=0, width=None, height=None, mode="ao", samples=32, kernel=None):

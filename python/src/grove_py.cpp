@@ -860,6 +860,52 @@ nb::object secondary_rays(const PyScene& sc, nb::handle rays, nb::handle t, nb::
 #endif
 }
 
+// grove::sort_rays on either device: (sorted rays, order), both on the input's device.
+nb::object sort_rays_py(nb::handle rays, std::tuple<float, float, float> lo, std::tuple<float, float, float> hi,
+                        uintptr_t stream, int framework) {
+    const Array r = checked(rays, "rays", {nb::dtype<float>()}, "float32", {-1, 8}, "(N, 8)");
+    const int64_t n = static_cast<int64_t>(r.shape(0));
+    if (n > INT32_MAX) raise_value("sort_rays: at most 2^31 - 1 rays");
+    const Aabb box{{std::get<0>(lo), std::get<1>(lo), std::get<2>(lo)}, {std::get<0>(hi), std::get<1>(hi), std::get<2>(hi)}};
+    const Where w = where_of(r, "rays");
+    const size_t un = static_cast<size_t>(n);
+    if (!w.cuda) {
+        std::vector<Ray> out(n);
+        std::vector<int32_t> order(n);
+        {
+            nb::gil_scoped_release unlock;
+            sort_rays(reinterpret_cast<const Ray*>(r.data()), n, box, out.data(), order.data());
+        }
+        return nb::make_tuple(make_array(adopt(std::move(out)), 0, {un, 8}, nb::dtype<float>(), framework),
+                              make_array(adopt(std::move(order)), 0, {un}, nb::dtype<int32_t>(), framework));
+    }
+#if GROVE_WITH_CUDA
+    DeviceGuard g(w.id);
+    const cudaStream_t s = as_stream(stream);
+    const Buffer out = alloc_buffer(sizeof(Ray) * un, w);
+    const Buffer order = alloc_buffer(sizeof(int32_t) * un, w);
+    {
+        nb::gil_scoped_release unlock;
+        cuda::DeviceBuffer scratch;
+        // The gather reads rays as 32-byte records; a misaligned input is copied first.
+        const Ray* rp = reinterpret_cast<const Ray*>(r.data());
+        Scratch realigned(reinterpret_cast<uintptr_t>(rp) % 16 ? sizeof(Ray) * un : 0, s);
+        if (n && reinterpret_cast<uintptr_t>(rp) % 16) {
+            GROVE_CUDA_CHECK(cudaMemcpyAsync(realigned.as<Ray>(), rp, sizeof(Ray) * un, cudaMemcpyDeviceToDevice, s));
+            rp = realigned.as<Ray>();
+        }
+        cuda::sort_rays(rp, n, box, out.as<Ray>(), order.as<int32_t>(), scratch, s);
+        // scratch is freed here: wait for the sort rather than rely on cudaFree's implicit sync.
+        GROVE_CUDA_CHECK(cudaStreamSynchronize(s));
+    }
+    return nb::make_tuple(make_array(out, 0, {un, 8}, nb::dtype<float>(), framework),
+                          make_array(order, 0, {un}, nb::dtype<int32_t>(), framework));
+#else
+    (void)stream;
+    throw Error("grove was built without the CUDA backend");
+#endif
+}
+
 nb::object render(const PyScene& sc, const PyBvh& b, int view, int width, int height, const std::string& mode,
                   int samples, const std::string& kernel) {
     const RenderMode rm = input_checked([&] { return parse_render_mode(mode); });
@@ -1055,6 +1101,7 @@ NB_MODULE(_grove, m) {
           "framework"_a);
     m.def("_secondary_rays", &secondary_rays, "scene"_a, "rays"_a.none(), "t"_a.none(), "prim"_a.none(), "kind"_a, "samples"_a, "view"_a,
           "stream"_a, "framework"_a);
+    m.def("_sort_rays", &sort_rays_py, "rays"_a.none(), "lo"_a, "hi"_a, "stream"_a, "framework"_a);
     m.def("_render", &grove::py::render, "scene"_a, "bvh"_a, "view"_a, "width"_a, "height"_a, "mode"_a, "samples"_a,
           "kernel"_a);
     m.def("set_num_threads", &set_num_threads, "n"_a,

@@ -241,6 +241,34 @@ def test_secondary_rays(scene, bvh, rays, kind):
     assert not np.array_equal(sec, grove.secondary_rays(scene, rays, hits, kind, samples, view=1))
 
 
+def test_sort_rays(scene, bvh, rays):
+    hits = bvh.intersect_rays(rays)
+    sec = grove.secondary_rays(scene, rays, hits, "diffuse", 8)
+    s, order = grove.sort_rays(sec, scene)
+    assert s.shape == sec.shape and s.dtype == np.float32 and order.dtype == np.int32
+    np.testing.assert_array_equal(np.sort(order), np.arange(len(sec)))  # a permutation
+    np.testing.assert_array_equal(s, sec[order])
+    # Neighbours alike: directions change less from one ray to the next.
+    step = lambda r: np.linalg.norm(np.diff(r[:, 4:7], axis=0), axis=1).mean()  # noqa: E731
+    assert step(s) < 0.5 * step(sec)
+    # Hits of the sorted batch, put back with out[order] = result, equal the unsorted ones.
+    hs = bvh.intersect_rays(s)
+    t = np.empty_like(hs.t)
+    t[order] = hs.t
+    prim = np.empty_like(hs.prim)
+    prim[order] = hs.prim
+    direct = bvh.intersect_rays(sec)
+    np.testing.assert_array_equal(prim, direct.prim)
+    np.testing.assert_array_equal(t, direct.t)
+    # The same order from (lo, hi) bounds, and an empty batch.
+    _, order2 = grove.sort_rays(sec, scene.bounds)
+    np.testing.assert_array_equal(order, order2)
+    e, eo = grove.sort_rays(sec[:0], scene)
+    assert e.shape == (0, 8) and eo.shape == (0,)
+    with pytest.raises(ValueError, match="shape"):
+        grove.sort_rays(sec[:, :7].copy(), scene)
+
+
 def test_render_ao_image(scene, bvh, tmp_path):
     img = grove.render_ao(scene, bvh, 0, 64, 48, samples=8)
     assert img.shape == (48, 64) and img.dtype == np.uint8

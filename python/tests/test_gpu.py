@@ -226,6 +226,16 @@ def test_device_ray_generation(fw, scene, cpu_bvh, rays):
         grove.secondary_rays(scene, prim_dev, (fw.to_device(hits.t), fw.to_device(bad)), "ao", 8)
 
 
+def test_device_sort_rays(fw, scene, cpu_bvh, rays):
+    hits = cpu_bvh.intersect_rays(rays)
+    sec = grove.secondary_rays(scene, rays, hits, "diffuse", 8)
+    cpu_sorted, cpu_order = grove.sort_rays(sec, scene)
+    s, order = grove.sort_rays(fw.to_device(sec), scene)
+    assert fw.is_device_array(s) and fw.is_device_array(order)
+    np.testing.assert_array_equal(fw.to_host(order), cpu_order)  # the same stable order
+    np.testing.assert_array_equal(fw.to_host(s), cpu_sorted)
+
+
 def test_render_on_the_gpu(scene, cpu_bvh, gpu_bvh):
     a = grove.render_ao(scene, cpu_bvh, 0, 96, 72, samples=8).astype(int)
     b = grove.render_ao(scene, gpu_bvh, 0, 96, 72, samples=8).astype(int)
