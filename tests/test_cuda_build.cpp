@@ -125,6 +125,29 @@ TEST(CudaBuild, BlockCountDoesNotChangeTheTree) {
         }
 }
 
+// One workspace through growing and shrinking meshes and key widths (as grove bench reuses it):
+// a 30-bit build that grows the workspace after a 63-bit one must keep the 8-byte key buffers.
+// compute-sanitizer memcheck runs this too (scripts/gpu-check racecheck).
+TEST(CudaBuild, WorkspaceReuseAcrossSizesAndKeyWidths) {
+    REQUIRE_GPU();
+    const Mesh small = generate_hairball(20000, 4), large = generate_hairball(120000, 5);
+    cuda::DeviceMesh ds(small.view()), dl(large.view());
+    cuda::BuildWorkspace ws;
+    const std::pair<const Mesh*, int> steps[] = {{&small, 63}, {&large, 30}, {&large, 63}, {&small, 30}, {&small, 63}};
+    for (const auto& [mesh, bits] : steps) {
+        BuildConfig cfg;
+        cfg.morton_bits = bits;
+        const cuda::DeviceMesh& dm = mesh == &small ? ds : dl;
+        for (auto v : {LbvhVariant::baseline, LbvhVariant::shared_memory, LbvhVariant::fused_apetrei}) {
+            cfg.variant = v;
+            cuda::DeviceBvh d;
+            cuda::build_lbvh(dm.view(), cfg, ws, d);
+            EXPECT_TRUE(same_tree(build_bvh_cpu(mesh->view(), cfg), d.download()))
+                << mesh->triangle_count() << " triangles, " << bits << "-bit, " << to_string(v);
+        }
+    }
+}
+
 TEST(CudaBuild, OutOfMemoryIsAnError) {
     REQUIRE_GPU();
     cuda::DeviceBuffer b;

@@ -335,8 +335,11 @@ void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     Impl& w = *impl_;
     const int kb = cfg.morton_bits == 63 ? 8 : 4;
     if (n <= w.capacity && kb <= w.key_bytes) return;
-    n = std::max<int64_t>(n, 2);
-    for (auto& b : w.keys) b.reserve(kb * n);
+    // Never below what earlier calls asked for: a later call that fits the capacity and the key
+    // width returns above without growing anything, so both must hold for every buffer.
+    n = std::max<int64_t>({n, w.capacity, 2});
+    const int key_bytes = std::max(kb, w.key_bytes);
+    for (auto& b : w.keys) b.reserve(static_cast<size_t>(key_bytes) * n);
     for (auto& b : w.ids) b.reserve(4 * n);
     w.info.reserve(sizeof(KarrasInfo) * n);
     w.leaf_up.reserve(4 * n);
@@ -348,7 +351,7 @@ void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     w.cub_temp.reserve(w.cub_bytes);
     w.small.reserve(sizeof(SmallBlock));
     w.capacity = n;
-    w.key_bytes = std::max(w.key_bytes, kb);
+    w.key_bytes = key_bytes;
 }
 
 BuildStats build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildWorkspace& ws, DeviceBvh& out,
