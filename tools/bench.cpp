@@ -60,19 +60,22 @@ std::string run_command(const std::string& cmd) {
     return out;
 }
 
-// The commit: from git when the tree is a checkout, else from $GROVE_COMMIT (the device
-// machine gets a copy of the tree without .git; scripts/gpu-check sets it from .grove-commit).
+// The commit: $GROVE_COMMIT when set (scripts/gpu-check sets it from .grove-commit, written by
+// scripts/device-prep here: the device's copy of the tree may carry a stale .git), else git's
+// HEAD, else "unknown". $GROVE_DIRTY likewise.
 std::string source_commit() {
+    if (const char* e = std::getenv("GROVE_COMMIT"); e && *e) return e;
     const std::string g = run_command("git -C '" GROVE_SOURCE_DIR "' rev-parse HEAD 2>/dev/null");
-    if (g.size() == 40) return g;
-    const char* e = std::getenv("GROVE_COMMIT");
-    return e ? e : "unknown";
+    return g.size() == 40 ? g : "unknown";
 }
 bool source_dirty() {
+    if (const char* e = std::getenv("GROVE_COMMIT"); e && *e) {
+        const char* d = std::getenv("GROVE_DIRTY");
+        return d && std::string(d) == "1";
+    }
     if (run_command("git -C '" GROVE_SOURCE_DIR "' rev-parse HEAD 2>/dev/null").size() == 40)
         return !run_command("git -C '" GROVE_SOURCE_DIR "' status --porcelain -uno 2>/dev/null").empty();
-    const char* e = std::getenv("GROVE_DIRTY");
-    return e && std::string(e) == "1";
+    return false;
 }
 
 std::string utc_now() {
