@@ -147,7 +147,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             with open(p) as f:
                 doc = json.load(f)
-            print(f"ok {p}: {len(doc['build'])} build and {len(doc['trace'])} trace records")
+            if "build" in doc:
+                print(f"ok {p}: {len(doc['build'])} build and {len(doc['trace'])} trace records")
+            else:
+                print(f"ok {p}: a {doc.get('tool')} comparison")
     return 1 if bad else 0
 
 
