@@ -148,6 +148,41 @@ TEST(Traverse, BadRays) {
 // The host's SSE test of both children is the scalar ray_box pair bit for bit: same mask,
 // same entry distances (including -0 and infinities), on random boxes and rays with zero,
 // tiny and huge direction components, and on flat and inverted-range boxes.
+// The host SSE leaf test (four triangles a register) against the generic loop, bit for bit:
+// a loader of another type takes the generic path. Rays aimed at vertices and edges reach the
+// exact-zero edge functions; leaves of up to 15 triangles take several chunks.
+struct GenericTriLoader {
+    DirectTriLoader d;
+    void operator()(int32_t i, Vec3& v0, Vec3& v1, Vec3& v2, int32_t& prim) const { d(i, v0, v1, v2, prim); }
+};
+
+TEST(Traverse, SseLeafTestMatchesTheGenericLoop) {
+    Mesh grid = generate_terrain(6000, 3);
+    for (const Mesh& m : {generate_hairball(8000, 2), grid, generate_soup(3000, 4)})
+        for (int leaf : {1, 3, 4, 5, 8, 15}) {
+            BuildConfig cfg;
+            cfg.max_leaf_size = leaf;
+            const HostBvh bvh = build_bvh_cpu(m.view(), cfg);
+            const BvhView v = bvh.view();
+            const DirectNodeLoader ln{v.nodes};
+            const DirectTriLoader fast{v.tris};
+            const GenericTriLoader slow{{v.tris}};
+            const std::vector<Ray> rays = test::random_rays(m, 6000, 11 + leaf);
+            int64_t hits = 0;
+            for (size_t i = 0; i < rays.size(); ++i) {
+                for (bool any : {false, true}) {
+                    const Hit a = any ? trace_stack<true>(ln, fast, rays[i]) : trace_stack<false>(ln, fast, rays[i]);
+                    const Hit b = any ? trace_stack<true>(ln, slow, rays[i]) : trace_stack<false>(ln, slow, rays[i]);
+                    ASSERT_EQ(0, std::memcmp(&a, &b, sizeof(Hit)))
+                        << m.name << " leaf " << leaf << " ray " << i << (any ? " any" : " closest") << ": t " << a.t
+                        << " vs " << b.t << ", prim " << a.prim << " vs " << b.prim;
+                    hits += a.prim >= 0;
+                }
+            }
+            EXPECT_GT(hits, 1000) << m.name << " leaf " << leaf;
+        }
+}
+
 TEST(Traverse, ChildBoxTestMatchesScalar) {
     std::mt19937 rng(7);
     std::uniform_real_distribution<float> u(-10.0f, 10.0f);

@@ -56,6 +56,82 @@ GROVE_HD bool intersect_leaf(int32_t ref, const TriLoader& load_tri, const Ray& 
     return false;
 }
 
+#if GROVE_HOST_SSE
+// intersect_leaf for host memory, four triangles per SSE register: each lane runs
+// ray_triangle's rounded operations in its order, so the results are bit for bit the scalar
+// ones. Lanes whose edge functions hit an exact zero (ray_triangle's double-precision
+// fallback), and every lane's acceptance against the hit found so far, go through the
+// scalar rules in triangle order, so ties and any-hit exits are those of the generic loop.
+template <bool AnyHit>
+inline bool intersect_leaf(int32_t ref, const DirectTriLoader& lt, const Ray& ray, const RayTriPre& p, Hit& hit) {
+    const int32_t first = leaf_first(ref);
+    const int32_t end = first + leaf_count(ref);
+    const __m128 ox = _mm_set1_ps(ray.org.x), oy = _mm_set1_ps(ray.org.y), oz = _mm_set1_ps(ray.org.z);
+    const __m128 sx = _mm_set1_ps(p.sx), sy = _mm_set1_ps(p.sy), sz = _mm_set1_ps(p.sz);
+    const __m128 zero = _mm_setzero_ps();
+    for (int32_t base = first; base < end; base += 4) {
+        const int m = end - base < 4 ? end - base : 4;
+        const PackedTri* t = lt.tris + base;
+        // Rows (x, y, z, w) of each vertex; missing lanes repeat the last triangle.
+        __m128 r0[4], r1[4], r2[4];
+        for (int k = 0; k < 4; ++k) {
+            const PackedTri& q = t[k < m ? k : m - 1];
+            r0[k] = _mm_load_ps(&q.v0.x);
+            r1[k] = _mm_load_ps(&q.v1.x);
+            r2[k] = _mm_load_ps(&q.v2.x);
+        }
+        _MM_TRANSPOSE4_PS(r0[0], r0[1], r0[2], r0[3]);
+        _MM_TRANSPOSE4_PS(r1[0], r1[1], r1[2], r1[3]);
+        _MM_TRANSPOSE4_PS(r2[0], r2[1], r2[2], r2[3]);
+        const __m128 a[3] = {_mm_sub_ps(r0[0], ox), _mm_sub_ps(r0[1], oy), _mm_sub_ps(r0[2], oz)};
+        const __m128 b[3] = {_mm_sub_ps(r1[0], ox), _mm_sub_ps(r1[1], oy), _mm_sub_ps(r1[2], oz)};
+        const __m128 c[3] = {_mm_sub_ps(r2[0], ox), _mm_sub_ps(r2[1], oy), _mm_sub_ps(r2[2], oz)};
+        const __m128 ax = _mm_sub_ps(a[p.kx], _mm_mul_ps(sx, a[p.kz]));
+        const __m128 ay = _mm_sub_ps(a[p.ky], _mm_mul_ps(sy, a[p.kz]));
+        const __m128 bx = _mm_sub_ps(b[p.kx], _mm_mul_ps(sx, b[p.kz]));
+        const __m128 by = _mm_sub_ps(b[p.ky], _mm_mul_ps(sy, b[p.kz]));
+        const __m128 cx = _mm_sub_ps(c[p.kx], _mm_mul_ps(sx, c[p.kz]));
+        const __m128 cy = _mm_sub_ps(c[p.ky], _mm_mul_ps(sy, c[p.kz]));
+        const __m128 U = _mm_sub_ps(_mm_mul_ps(cx, by), _mm_mul_ps(cy, bx));
+        const __m128 V = _mm_sub_ps(_mm_mul_ps(ax, cy), _mm_mul_ps(ay, cx));
+        const __m128 W = _mm_sub_ps(_mm_mul_ps(bx, ay), _mm_mul_ps(by, ax));
+        const int exact_zero =
+            _mm_movemask_ps(_mm_or_ps(_mm_or_ps(_mm_cmpeq_ps(U, zero), _mm_cmpeq_ps(V, zero)), _mm_cmpeq_ps(W, zero)));
+        const __m128 any_neg = _mm_or_ps(_mm_or_ps(_mm_cmplt_ps(U, zero), _mm_cmplt_ps(V, zero)), _mm_cmplt_ps(W, zero));
+        const __m128 any_pos = _mm_or_ps(_mm_or_ps(_mm_cmpgt_ps(U, zero), _mm_cmpgt_ps(V, zero)), _mm_cmpgt_ps(W, zero));
+        const __m128 det = _mm_add_ps(_mm_add_ps(U, V), W);
+        const __m128 T = _mm_add_ps(_mm_add_ps(_mm_mul_ps(U, _mm_mul_ps(sz, a[p.kz])), _mm_mul_ps(V, _mm_mul_ps(sz, b[p.kz]))),
+                                    _mm_mul_ps(W, _mm_mul_ps(sz, c[p.kz])));
+        const __m128 inv_det = _mm_div_ps(_mm_set1_ps(1.0f), det);
+        const __m128 tt = _mm_mul_ps(T, inv_det);
+        // Inside, not degenerate, and t in [tmin, tmax] for the hit so far (refined per lane below).
+        const __m128 ok = _mm_and_ps(_mm_andnot_ps(_mm_and_ps(any_neg, any_pos), _mm_cmpneq_ps(det, zero)),
+                                     _mm_and_ps(_mm_cmpge_ps(tt, _mm_set1_ps(ray.tmin)), _mm_cmple_ps(tt, _mm_set1_ps(hit.t))));
+        int lanes = (_mm_movemask_ps(ok) | exact_zero) & ((1 << m) - 1);
+        if (!lanes) continue;
+        alignas(16) float ts[4], us[4], vs[4];
+        _mm_store_ps(ts, tt);
+        _mm_store_ps(us, _mm_mul_ps(V, inv_det));
+        _mm_store_ps(vs, _mm_mul_ps(W, inv_det));
+        for (int k = 0; k < m; ++k) {
+            if (!((lanes >> k) & 1)) continue;
+            const PackedTri& q = t[k];
+            float tk = ts[k], uk = us[k], vk = vs[k];
+            if ((exact_zero >> k) & 1) {
+                if (!ray_triangle(ray, p, q.v0, q.v1, q.v2, ray.tmin, hit.t, tk, uk, vk)) continue;
+            } else if (!(tk <= hit.t)) {
+                continue;  // a nearer hit came earlier in this leaf
+            }
+            if (tk < hit.t || hit.prim < 0 || q.prim < hit.prim) {
+                hit = {tk, q.prim, uk, vk};
+                if (AnyHit) return true;
+            }
+        }
+    }
+    return false;
+}
+#endif
+
 GROVE_HD Hit miss_hit(const Ray& ray) { return {ray.tmax, -1, 0.0f, 0.0f}; }
 
 // Tests both children of a node; returns a mask (bit k: child k hit) and their entry distances.
