@@ -78,6 +78,7 @@ add_library(grove
   src/cpu/sah.cpp
   src/cpu/bvh_util.cpp
   src/cpu/trace.cpp
+  src/cpu/bvh4.cpp
   src/cpu/rays.cpp
   src/cpu/api.cpp
   src/io/ply.cpp

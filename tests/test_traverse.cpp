@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <random>
@@ -17,7 +18,7 @@ void check_against_brute_force(const Mesh& m, const BuildConfig& cfg, int64_t nr
     const std::vector<Ray> rays = test::random_rays(m, nrays, seed);
     std::vector<Hit> ref(nrays), ref_any(nrays);
     trace_brute_force(m.view(), rays.data(), ref.data(), nrays, false);
-    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless}) {
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4}) {
         SCOPED_TRACE(std::string(to_string(k)) + " on " + m.name + " " + to_string(cfg.builder));
         std::vector<Hit> got(nrays), any(nrays);
         trace_cpu(bvh.view(), rays.data(), got.data(), nrays, false, k);
@@ -62,7 +63,7 @@ TEST(Traverse, SingleTriangleAndDegenerates) {
         {{0.25f, 0.25f, -1}, 0, {0, 0, 1}, 0.5f},      // too short
         {{0.25f, 0.25f, -1}, 2, {0, 0, 1}, 5},         // starts past it
     };
-    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless}) {
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4}) {
         std::vector<Hit> h(rays.size());
         trace_cpu(bvh.view(), rays.data(), h.data(), static_cast<int64_t>(rays.size()), false, k);
         EXPECT_EQ(h[0].prim, 0);
@@ -122,7 +123,7 @@ TEST(Traverse, StandardSceneKernelsAgree) {
                 std::vector<Hit> closest(n);
                 trace_cpu(b_l.view(), rays.data(), closest.data(), n, false, CpuKernel::stack);
                 for (const HostBvh* b : {&b_l, &b_s})
-                    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless}) {
+                    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4}) {
                         SCOPED_TRACE(std::string(name) + " view " + std::to_string(v) + " " + to_string(type) + " " +
                                      to_string(k) + (b == &b_s ? " sah" : " lbvh"));
                         std::vector<Hit> got(n), any(n);
@@ -181,6 +182,37 @@ TEST(Traverse, SseLeafTestMatchesTheGenericLoop) {
             }
             EXPECT_GT(hits, 1000) << m.name << " leaf " << leaf;
         }
+}
+
+// The 4-wide collapse keeps every leaf of the binary tree exactly once, each child box is the
+// binary tree's box of that subtree, and it is no deeper than the binary tree.
+TEST(Traverse, Bvh4CollapseKeepsEveryLeafOnce) {
+    for (const Mesh& m : {generate_hairball(5000, 3), generate_terrain(3), generate_soup(7, 2)}) {
+        const HostBvh b = build_bvh_cpu(m.view());
+        const HostBvh4 w = collapse_bvh4(b.view());
+        std::vector<int32_t> leaves2, leaves4;
+        for (const BvhNode& n : b.nodes)
+            for (int k = 0; k < 2; ++k)
+                if (is_leaf_ref(n.child[k])) leaves2.push_back(n.child[k]);
+        int64_t reached = 0;
+        std::vector<int32_t> todo{0};
+        while (!todo.empty()) {
+            const Bvh4Node& n = w.nodes[todo.back()];
+            todo.pop_back();
+            ++reached;
+            ASSERT_GE(n.count, 2);
+            ASSERT_LE(n.count, 4);
+            for (int k = 0; k < n.count; ++k) {
+                if (is_leaf_ref(n.child[k])) leaves4.push_back(n.child[k]);
+                else todo.push_back(n.child[k]);
+            }
+        }
+        EXPECT_EQ(reached, static_cast<int64_t>(w.nodes.size()));
+        std::sort(leaves2.begin(), leaves2.end());
+        std::sort(leaves4.begin(), leaves4.end());
+        EXPECT_EQ(leaves2, leaves4) << m.name;
+        EXPECT_LE(w.depth, b.depth) << m.name;
+    }
 }
 
 TEST(Traverse, ChildBoxTestMatchesScalar) {

@@ -113,6 +113,7 @@ public:
         mesh_ = s.mesh.view();
         BuildStats st;
         bvh_ = build_bvh_cpu(mesh_, cfg, &st);
+        bvh4_.nodes.clear();
         return {st.stages_ms, st.total_ms, st.bvh};
     }
     std::vector<std::string> kernels() const override { return kernel_names(Device::cpu); }
@@ -139,9 +140,13 @@ public:
         return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     }
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
+        const CpuKernel k = parse_cpu_kernel(kernel);
+        if (k == CpuKernel::stack_bvh4 && bvh4_.nodes.empty()) bvh4_ = collapse_bvh4(bvh_.view());  // untimed
         const auto t0 = std::chrono::steady_clock::now();
-        trace_cpu(bvh_.view(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit,
-                  parse_cpu_kernel(kernel));
+        if (k == CpuKernel::stack_bvh4)
+            trace_cpu_bvh4(bvh4_, bvh_.tris.data(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit);
+        else
+            trace_cpu(bvh_.view(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit, k);
         return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     }
     std::vector<Hit> hits() override {
@@ -154,6 +159,7 @@ public:
 private:
     MeshView mesh_;
     HostBvh bvh_;
+    HostBvh4 bvh4_;
     std::vector<Ray> primary_, rays_, base_;  // base_: the generated order, once sorted
     std::vector<int32_t> order_;
     std::vector<Hit> hits_;

@@ -21,7 +21,9 @@ BvhStats compute_bvh_stats(const BvhView& bvh);
 // triangles, parent pointers and split axes consistent, every node reached once.
 void validate_bvh(const BvhView& bvh, const MeshView& mesh);
 
-enum class CpuKernel { stack, stackless, brute_force };
+// stack_bvh4: the stack traversal over a 4-wide collapse of the tree (HostBvh4), four child
+// boxes per SSE register; the same closest hits as `stack` but for ulp-level ties at box faces.
+enum class CpuKernel { stack, stackless, stack_bvh4, brute_force };
 const char* to_string(CpuKernel k);
 CpuKernel parse_cpu_kernel(const std::string& s);
 
@@ -29,6 +31,23 @@ CpuKernel parse_cpu_kernel(const std::string& s);
 // (prim >= 0), not necessarily the nearest. Misses have prim = -1 and t = tmax.
 void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit,
                CpuKernel kernel = CpuKernel::stack);
+// A 4-wide tree for the CPU: each node holds up to four child boxes (structure of arrays),
+// collapsed from a binary tree by opening the largest inner child until four are gathered.
+// Children >= 0 are nodes of this tree, < 0 the binary tree's leaf references (its tris).
+struct alignas(16) Bvh4Node {
+    float lo_x[4], hi_x[4], lo_y[4], hi_y[4], lo_z[4], hi_z[4];
+    int32_t child[4];
+    int32_t count;  // children in use (1..4)
+    int32_t pad[3];
+};
+struct HostBvh4 {
+    std::vector<Bvh4Node> nodes;
+    int32_t depth = 0;
+};
+HostBvh4 collapse_bvh4(const BvhView& bvh);
+// The `stack_bvh4` kernel: tris are the binary tree's (bvh.tris of the tree it was collapsed from).
+void trace_cpu_bvh4(const HostBvh4& bvh4, const PackedTri* tris, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
+
 // The brute-force reference over the mesh itself (no BVH).
 void trace_brute_force(const MeshView& mesh, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
 

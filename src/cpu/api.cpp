@@ -1,6 +1,7 @@
 // grove::Accel, rendering and small API helpers.
 #include <algorithm>
 #include <cmath>
+#include <mutex>
 
 #include "grove/grove.hpp"
 #include "src/core/math.hpp"
@@ -23,16 +24,24 @@ Device default_device() { return cuda_available() ? Device::cuda : Device::cpu; 
 
 std::vector<std::string> kernel_names(Device d) {
     if (d == Device::cuda) return cuda_kernel_names();
-    return {"stack", "stackless_hapala"};
+    return {"stack", "stackless_hapala", "stack_bvh4"};
 }
 
 namespace {
 
 struct CpuAccel final : Accel::Impl {
     HostBvh bvh;
+    mutable std::once_flag bvh4_once;
+    mutable HostBvh4 bvh4;  // collapsed on first use of stack_bvh4
     HostBvh host_bvh() const override { return bvh; }
     void trace(const Ray* rays, Hit* hits, int64_t n, bool any_hit, const std::string& kernel) const override {
-        trace_cpu(bvh.view(), rays, hits, n, any_hit, kernel.empty() ? CpuKernel::stack : parse_cpu_kernel(kernel));
+        const CpuKernel k = kernel.empty() ? CpuKernel::stack : parse_cpu_kernel(kernel);
+        if (k == CpuKernel::stack_bvh4) {
+            std::call_once(bvh4_once, [&] { bvh4 = collapse_bvh4(bvh.view()); });
+            trace_cpu_bvh4(bvh4, bvh.tris.data(), rays, hits, n, any_hit);
+            return;
+        }
+        trace_cpu(bvh.view(), rays, hits, n, any_hit, k);
     }
 };
 

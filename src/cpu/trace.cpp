@@ -13,6 +13,7 @@ namespace grove {
 const char* to_string(CpuKernel k) {
     switch (k) {
         case CpuKernel::stackless: return "stackless_hapala";
+        case CpuKernel::stack_bvh4: return "stack_bvh4";
         case CpuKernel::brute_force: return "brute_force";
         default: return "stack";
     }
@@ -20,8 +21,9 @@ const char* to_string(CpuKernel k) {
 CpuKernel parse_cpu_kernel(const std::string& s) {
     if (s == "stack" || s == "while_while") return CpuKernel::stack;
     if (s == "stackless" || s == "stackless_hapala") return CpuKernel::stackless;
+    if (s == "stack_bvh4" || s == "bvh4") return CpuKernel::stack_bvh4;
     if (s == "brute" || s == "brute_force") return CpuKernel::brute_force;
-    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless or brute_force)");
+    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless_hapala, stack_bvh4 or brute_force)");
 }
 
 void validate_rays(const Ray* rays, int64_t n) {
@@ -36,6 +38,10 @@ void validate_rays(const Ray* rays, int64_t n) {
 
 void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit, CpuKernel kernel) {
     if (kernel == CpuKernel::brute_force) throw Error("trace_cpu: brute_force needs the mesh; use trace_brute_force");
+    if (kernel == CpuKernel::stack_bvh4) {  // collapses here; Accel and grove bench keep the collapse
+        trace_cpu_bvh4(collapse_bvh4(bvh), bvh.tris, rays, hits, n, any_hit);
+        return;
+    }
     if (kernel == CpuKernel::stack && bvh.depth > traversal_stack_size + 1)
         throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds the stack kernels' limit of " +
                     std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
