@@ -28,7 +28,9 @@ const char* to_string(CpuKernel k);
 CpuKernel parse_cpu_kernel(const std::string& s);
 
 // Traces n rays. Closest hit: the nearest t in [tmin, tmax]; any hit: some hit in that range
-// (prim >= 0), not necessarily the nearest. Misses have prim = -1 and t = tmax.
+// (prim >= 0), not necessarily the nearest. Misses have prim = -1 and t = tmax. stack_bvh4
+// collapses the tree on every call here: to trace often, keep collapse_bvh4's result and call
+// trace_cpu_bvh4 (Accel does).
 void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit,
                CpuKernel kernel = CpuKernel::stack);
 // A 4-wide tree for the CPU: each node holds up to four child boxes (structure of arrays),

@@ -282,10 +282,15 @@ def sort_rays(rays, bounds, *, stream=None):
     Laine's ray sorting), origins taken within bounds (a Scene or Mesh, or (lo, hi)). Returns
     (sorted_rays, order), on the rays' device: sorted_rays[k] = rays[order[k]], and results of
     the sorted batch go back with out[order] = result. The order is the same on CPU and GPU."""
-    lo, hi = bounds.bounds if hasattr(bounds, "bounds") else bounds
+    try:
+        lo, hi = bounds.bounds if hasattr(bounds, "bounds") else bounds
+        lo, hi = tuple(float(x) for x in lo), tuple(float(x) for x in hi)
+        if len(lo) != 3 or len(hi) != 3:
+            raise ValueError
+    except (TypeError, ValueError):
+        raise TypeError(f"bounds must be a Scene, a Mesh or (lo, hi) with 3 numbers each, got {bounds!r}") from None
     rays = _prepare(rays)
-    return _grove._sort_rays(rays, tuple(float(x) for x in lo), tuple(float(x) for x in hi),
-                             _stream(rays, stream), _framework(rays))
+    return _grove._sort_rays(rays, lo, hi, _stream(rays, stream), _framework(rays))
 
 
 def render(scene, bvh, view=0, width=None, height=None, mode="ao", samples=32, kernel=None):

@@ -267,6 +267,9 @@ def test_sort_rays(scene, bvh, rays):
     assert e.shape == (0, 8) and eo.shape == (0,)
     with pytest.raises(ValueError, match="shape"):
         grove.sort_rays(sec[:, :7].copy(), scene)
+    for bad in (5, ((0, 0), (1, 1)), "box"):
+        with pytest.raises(TypeError, match="bounds must be"):
+            grove.sort_rays(sec, bad)
 
 
 def test_render_ao_image(scene, bvh, tmp_path):

@@ -4,6 +4,7 @@
 #pragma once
 #include <cstdint>
 
+#include "grove/error.hpp"
 #include "src/core/morton.hpp"
 
 namespace grove {
@@ -31,6 +32,15 @@ GROVE_HD uint64_t ray_sort_key(const Ray& r, const MortonFrame& origin_frame) {
     // Direction first: a warp then shares an octant, which matters more than the origin.
     return (expand_bits_10_by_6(dx) << 5) | (expand_bits_10_by_6(dy) << 4) | (expand_bits_10_by_6(dz) << 3) |
            (expand_bits_10_by_6(ox) << 2) | (expand_bits_10_by_6(oy) << 1) | expand_bits_10_by_6(oz);
+}
+
+// The argument rules of both backends' sort_rays (host code). False: nothing to sort.
+inline bool check_sort_rays_args(const Ray* rays, int64_t n, const Ray* out, const int32_t* order) {
+    if (n < 0 || n > INT32_MAX) throw Error("sort_rays: the ray count must be in [0, 2^31)");
+    if (n == 0) return false;
+    if (!rays || !out || !order) throw Error("sort_rays: null pointer");
+    if (rays == out) throw Error("sort_rays: out must not alias the input");
+    return true;
 }
 
 }  // namespace grove

@@ -143,9 +143,22 @@ GROVE_HD int test_children_scalar(const BvhNode& n, const RayBoxPre& pre, float 
 }
 
 #if GROVE_HOST_SSE
-// The same two ray_box tests, both children in the lanes of one SSE register. Every lane runs
-// ray_box's operations in its order, so the results are bit for bit those of the scalar form:
-// host min_f(a, b) is `b < a ? b : a`, which is _mm_min_ps(b, a) (max_f likewise).
+// ray_box's combination of the six slab distances with a box per lane, its operations in its
+// order, so every lane is bit for bit the scalar test: host min_f(a, b) is `b < a ? b : a`,
+// which is _mm_min_ps(b, a) (max_f likewise). Returns the hit lanes; tn_out the entry distances.
+inline int ray_box_lanes(__m128 x0, __m128 x1, __m128 y0, __m128 y1, __m128 z0, __m128 z1, float tmin, float tmax,
+                         __m128& tn_out) {
+    // tn = max_f(max_f(min_f(x0, x1), min_f(y0, y1)), max_f(min_f(z0, z1), tmin))
+    const __m128 tn = _mm_max_ps(_mm_max_ps(_mm_set1_ps(tmin), _mm_min_ps(z1, z0)),
+                                 _mm_max_ps(_mm_min_ps(y1, y0), _mm_min_ps(x1, x0)));
+    // tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), max_f(z0, z1)) * box_far_scale
+    const __m128 tf = _mm_mul_ps(_mm_min_ps(_mm_max_ps(z1, z0), _mm_min_ps(_mm_max_ps(y1, y0), _mm_max_ps(x1, x0))),
+                                 _mm_set1_ps(box_far_scale));
+    tn_out = tn;
+    return _mm_movemask_ps(_mm_cmple_ps(tn, _mm_min_ps(_mm_set1_ps(tmax), tf)));  // tn <= min_f(tf, tmax)
+}
+
+// The two ray_box tests of a node, both children in the lanes of one SSE register.
 inline int test_children_sse(const BvhNode& n, const RayBoxPre& pre, float tmin, float tmax, float& t0,
                              float& t1) {
     const __m128 n0 = _mm_load_ps(&n.c0_lo_x);  // c0: lo.x hi.x lo.y hi.y
@@ -160,17 +173,11 @@ inline int test_children_sse(const BvhNode& n, const RayBoxPre& pre, float tmin,
     const __m128 vz = _mm_mul_ps(_mm_sub_ps(bz, _mm_set1_ps(pre.org.z)), _mm_set1_ps(pre.inv_dir.z));
     // Lanes 0, 1 of v are (lo - org) * inv of children 0, 1; of hi(v) the (hi - org) * inv.
     const __m128 hx = _mm_movehl_ps(vx, vx), hy = _mm_movehl_ps(vy, vy), hz = _mm_movehl_ps(vz, vz);
-    // min_f(x0, x1) = _mm_min_ps(x1, x0), and so on.
-    const __m128 nx = _mm_min_ps(hx, vx), ny = _mm_min_ps(hy, vy), nz = _mm_min_ps(hz, vz);
-    const __m128 fx = _mm_max_ps(hx, vx), fy = _mm_max_ps(hy, vy), fz = _mm_max_ps(hz, vz);
-    // tn = max_f(max_f(nx, ny), max_f(nz, tmin)); tf = min_f(min_f(fx, fy), fz) * scale.
-    const __m128 tn = _mm_max_ps(_mm_max_ps(_mm_set1_ps(tmin), nz), _mm_max_ps(ny, nx));
-    const __m128 tf = _mm_mul_ps(_mm_min_ps(fz, _mm_min_ps(fy, fx)), _mm_set1_ps(box_far_scale));
-    // tn <= min_f(tf, tmax)
-    const __m128 hit = _mm_cmple_ps(tn, _mm_min_ps(_mm_set1_ps(tmax), tf));
+    __m128 tn;
+    const int mask = ray_box_lanes(vx, hx, vy, hy, vz, hz, tmin, tmax, tn);
     t0 = _mm_cvtss_f32(tn);
     t1 = _mm_cvtss_f32(_mm_shuffle_ps(tn, tn, _MM_SHUFFLE(1, 1, 1, 1)));
-    return _mm_movemask_ps(hit) & 3;
+    return mask & 3;
 }
 #endif
 

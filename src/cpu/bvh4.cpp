@@ -1,8 +1,10 @@
-// The CPU's 4-wide tree: a collapse of the binary tree and an SSE stack traversal over it. The
+// The CPU's 4-wide tree: a collapse of the binary tree and a stack traversal over it (four box
+// tests per SSE register, or ray_box one by one on hosts without SSE2). The
 // box test is ray_box's, lane for lane, and leaves go through the shared intersect_leaf with its
 // tie rule, so the closest hits are the binary traversal's; only the visiting order differs,
 // which can move a hit at an ulp-level tie on a box boundary (the tests' tolerance).
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <string>
 
@@ -10,11 +12,6 @@
 #include "grove/error.hpp"
 #include "src/core/traverse.hpp"
 #include "src/cpu/parallel.hpp"
-
-#if !defined(__SSE2__)
-#error "the BVH4 traversal needs SSE2 (every x86-64 host has it)"
-#endif
-#include <emmintrin.h>
 
 namespace grove {
 namespace {
@@ -59,9 +56,9 @@ int32_t collapse(const BvhView& b, int32_t node, HostBvh4& out, int depth) {
     return me;
 }
 
-// ray_box on four boxes: the same operations in the same order per lane (host min_f(a, b) is
-// `b < a ? b : a`, i.e. _mm_min_ps(b, a)).
-inline int test4(const Bvh4Node& n, const RayBoxPre& p, float tmin, float tmax, __m128& tn_out) {
+// ray_box on the node's boxes (four per register with SSE), the lanes past count masked off.
+inline int test4(const Bvh4Node& n, const RayBoxPre& p, float tmin, float tmax, float tn[4]) {
+#if GROVE_HOST_SSE
     const __m128 ox = _mm_set1_ps(p.org.x), oy = _mm_set1_ps(p.org.y), oz = _mm_set1_ps(p.org.z);
     const __m128 ix = _mm_set1_ps(p.inv_dir.x), iy = _mm_set1_ps(p.inv_dir.y), iz = _mm_set1_ps(p.inv_dir.z);
     const __m128 x0 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(n.lo_x), ox), ix);
@@ -70,14 +67,17 @@ inline int test4(const Bvh4Node& n, const RayBoxPre& p, float tmin, float tmax, 
     const __m128 y1 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(n.hi_y), oy), iy);
     const __m128 z0 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(n.lo_z), oz), iz);
     const __m128 z1 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(n.hi_z), oz), iz);
-    // tn = max_f(max_f(min_f(x0, x1), min_f(y0, y1)), max_f(min_f(z0, z1), tmin))
-    const __m128 tn = _mm_max_ps(_mm_max_ps(_mm_set1_ps(tmin), _mm_min_ps(z1, z0)),
-                                 _mm_max_ps(_mm_min_ps(y1, y0), _mm_min_ps(x1, x0)));
-    // tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), max_f(z0, z1)) * box_far_scale
-    const __m128 tf = _mm_mul_ps(_mm_min_ps(_mm_max_ps(z1, z0), _mm_min_ps(_mm_max_ps(y1, y0), _mm_max_ps(x1, x0))),
-                                 _mm_set1_ps(box_far_scale));
-    tn_out = tn;
-    return _mm_movemask_ps(_mm_cmple_ps(tn, _mm_min_ps(_mm_set1_ps(tmax), tf))) & ((1 << n.count) - 1);
+    __m128 tnv;
+    const int mask = ray_box_lanes(x0, x1, y0, y1, z0, z1, tmin, tmax, tnv);
+    _mm_storeu_ps(tn, tnv);
+    return mask & ((1 << n.count) - 1);
+#else
+    int mask = 0;
+    for (int k = 0; k < n.count; ++k)
+        if (ray_box(p, n.lo_x[k], n.hi_x[k], n.lo_y[k], n.hi_y[k], n.lo_z[k], n.hi_z[k], tmin, tmax, tn[k]))
+            mask |= 1 << k;
+    return mask;
+#endif
 }
 
 template <bool AnyHit>
@@ -90,17 +90,15 @@ Hit trace4(const HostBvh4& b, const DirectTriLoader& lt, const Ray& ray) {
     int32_t cur = 0;
     for (;;) {
         const Bvh4Node& n = b.nodes[cur];
-        __m128 tnv;
-        int mask = test4(n, bpre, ray.tmin, hit.t, tnv);
-        alignas(16) float tn[4];
-        _mm_store_ps(tn, tnv);
+        float tn[4];
+        int mask = test4(n, bpre, ray.tmin, hit.t, tn);
         // Leaves at once; inner children nearest first (the nearest becomes next, the others
         // go on the stack farthest first).
         int32_t inner[4];
         float inner_t[4];
         int ni = 0;
         while (mask) {
-            const int k = __builtin_ctz(static_cast<unsigned>(mask));
+            const int k = std::countr_zero(static_cast<unsigned>(mask));
             mask &= mask - 1;
             const int32_t ref = n.child[k];
             if (is_leaf_ref(ref)) {

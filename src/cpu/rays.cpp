@@ -98,10 +98,7 @@ std::vector<Ray> generate_secondary_rays(const MeshView& mesh, const std::vector
 }
 
 void sort_rays(const Ray* rays, int64_t n, const Aabb& scene_box, Ray* out, int32_t* order) {
-    if (n < 0 || n > INT32_MAX) throw Error("sort_rays: the ray count must be in [0, 2^31)");
-    if (n == 0) return;
-    if (!rays || !out || !order) throw Error("sort_rays: null pointer");
-    if (rays == out) throw Error("sort_rays: out must not alias the input");
+    if (!check_sort_rays_args(rays, n, out, order)) return;
     const MortonFrame f = make_morton_frame(scene_box, 10);
     // (key, index) pairs are all distinct, so the unstable parallel sort gives the stable order.
     std::vector<std::pair<uint64_t, int32_t>> keyed(n);

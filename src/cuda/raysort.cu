@@ -23,10 +23,7 @@ size_t sort_rays_scratch_bytes(int64_t n) {
 
 void sort_rays(const Ray* rays, int64_t n, const Aabb& scene_box, Ray* out, int32_t* order, DeviceBuffer& scratch,
                cudaStream_t stream) {
-    if (n < 0 || n > INT32_MAX) throw Error("sort_rays: the ray count must be in [0, 2^31)");
-    if (n == 0) return;
-    if (!rays || !out || !order) throw Error("sort_rays: null pointer");
-    if (rays == out) throw Error("sort_rays: out must not alias the input");
+    if (!check_sort_rays_args(rays, n, out, order)) return;
     const size_t need = sort_rays_scratch_bytes(n);
     if (scratch.size() < need) scratch.reserve(need);
     char* p = scratch.as<char>();
