@@ -79,6 +79,7 @@ add_library(grove
   src/cpu/bvh_util.cpp
   src/cpu/trace.cpp
   src/cpu/bvh4.cpp
+  src/cpu/cwbvh.cpp
   src/cpu/rays.cpp
   src/cpu/api.cpp
   src/io/ply.cpp

@@ -65,6 +65,30 @@ TEST(CudaTrace, KernelsAreRegistered) {
     EXPECT_THROW(cuda::trace({}, nullptr, nullptr, 1, false, "no_such_kernel"), Error);
 }
 
+// The 8-wide kernels need the attached tree, and a rebuild drops it (it described the old tree).
+TEST(CudaTrace, CwbvhNeedsTheAttachedTree) {
+    REQUIRE_GPU();
+    const Mesh m = generate_from_spec("soup:2000:5");
+    cuda::DeviceMesh dm(m.view());
+    cuda::BuildWorkspace ws;
+    cuda::DeviceBvh d;
+    cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+    ASSERT_TRUE(cuda::kernel_needs_cwbvh("ylitie_cwbvh"));
+    EXPECT_FALSE(cuda::kernel_needs_cwbvh("core_stack"));
+    cuda::DeviceBuffer dr(sizeof(Ray)), dh(sizeof(Hit));
+    EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), 1, false, "ylitie_cwbvh"), Error);
+    cuda::attach_cwbvh(d);
+    ASSERT_TRUE(d.has_cwbvh());
+    // The attached tree is the host collapse of the downloaded one, node for node.
+    const HostBvh h = d.download();
+    const HostCwbvh w = collapse_cwbvh(h.view());
+    ASSERT_EQ(h.wide.nodes.size(), w.nodes.size());
+    EXPECT_EQ(0, std::memcmp(h.wide.nodes.data(), w.nodes.data(), sizeof(CwbvhNode) * w.nodes.size()));
+    validate_cwbvh(h.wide.view(), m.view());
+    cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+    EXPECT_FALSE(d.has_cwbvh());
+}
+
 TEST(CudaTrace, RandomScenesAgainstBruteForce) {
     REQUIRE_GPU();
     for (uint32_t seed : {21u, 22u, 23u})
@@ -78,12 +102,14 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
             cuda::BuildWorkspace ws;
             cuda::DeviceBvh d;
             cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+            cuda::attach_cwbvh(d);
             check_all_kernels(m, d.view(), rays, ref, spec + " lbvh");
             // And on the CPU's SAH tree.
             BuildConfig sah;
             sah.builder = Builder::sah;
             cuda::DeviceBvh ds;
             ds.upload(build_bvh_cpu(m.view(), sah));
+            cuda::attach_cwbvh(ds);
             check_all_kernels(m, ds.view(), rays, ref, spec + " sah");
         }
 }
@@ -111,6 +137,7 @@ TEST(CudaTrace, ConcurrentStreams) {
         j->dm = std::make_unique<cuda::DeviceMesh>(j->m.view());
         cuda::BuildWorkspace ws;
         cuda::build_lbvh(j->dm->view(), BuildConfig{}, ws, j->d);
+        cuda::attach_cwbvh(j->d);
         upload(j->dr, j->rays);
         j->dh.reserve(sizeof(Hit) * j->rays.size());
         GROVE_CUDA_CHECK(cudaStreamCreateWithFlags(&j->s, cudaStreamNonBlocking));
@@ -208,6 +235,7 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
         cuda::BuildWorkspace ws;
         cuda::DeviceBvh d;
         cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+        cuda::attach_cwbvh(d);
         for (size_t v = 0; v < s.views.size(); ++v) {
             const auto primary = generate_primary_rays(make_camera(s.views[v], w, h, s.near_t, s.far_t));
             std::vector<Hit> ph(primary.size());

@@ -142,6 +142,7 @@ public:
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
         const CpuKernel k = parse_cpu_kernel(kernel);
         if (k == CpuKernel::stack_bvh4 && bvh4_.nodes.empty()) bvh4_ = collapse_bvh4(bvh_.view());  // untimed
+        if (k == CpuKernel::ylitie_cwbvh && bvh_.wide.nodes.empty()) attach_cwbvh(bvh_);        // untimed
         const auto t0 = std::chrono::steady_clock::now();
         if (k == CpuKernel::stack_bvh4)
             trace_cpu_bvh4(bvh4_, bvh_.tris.data(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit);

@@ -1,5 +1,6 @@
 // The CUDA backend of `grove bench`: device-resident mesh, tree and rays; CUDA events
 // around the build stages and around the trace launch alone.
+#include <chrono>
 #include <cstdlib>
 
 #include <fmt/core.h>
@@ -102,6 +103,12 @@ public:
         return ms;
     }
     double trace_ms(const std::string& kernel, bool any_hit, bool fresh) override {
+        if (cuda::kernel_needs_cwbvh(kernel) && !bvh_.has_cwbvh()) {  // once per tree, untimed
+            const auto t0 = std::chrono::steady_clock::now();
+            cuda::attach_cwbvh(bvh_);
+            fmt::print(stderr, "  8-wide collapse (host): {} nodes, depth {}, {:.1f} ms\n", bvh_.wide_node_count,
+                       bvh_.wide_depth, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+        }
         if (fresh) GROVE_CUDA_CHECK(cudaMemsetAsync(flush_.data(), fresh_byte_++, flush_.size(), stream_));
         GROVE_CUDA_CHECK(cudaEventRecord(e0_, stream_));
         last_launch_ = cuda::trace(bvh_.view(), rays_.as<Ray>(), hits_.as<Hit>(), n_, any_hit, kernel, stream_);

@@ -71,13 +71,43 @@ struct alignas(16) PackedTri {
 };
 static_assert(sizeof(PackedTri) == 48, "PackedTri is 48 bytes");
 
+// Ylitie, Karras, Laine 2017 ("Efficient incoherent ray traversal on GPUs through compressed
+// wide BVHs"): an 8-wide node of 80 bytes, five 16-byte loads. Child boxes are quantized to
+// 8 bits per plane on a grid of origin p and per-axis power-of-two steps 2^(e - 127); the
+// quantized box always contains the child's true box. Inner children lie contiguously from
+// child_base in slot order (imask bit k: slot k is an inner node); leaf triangles lie from
+// tri_base. meta[k]: 0 = empty slot; inner = 0b001'11sss with sss = k (24 + k); leaf =
+// unary triangle count (0b001, 0b011, 0b111) << 5 | offset of its first triangle (0..23).
+// Slots are assigned so that a ray whose direction has sign octant o visits slot o first.
+struct alignas(16) CwbvhNode {
+    float px, py, pz;
+    uint8_t ex, ey, ez, imask;
+    uint32_t child_base, tri_base;
+    uint8_t meta[8];
+    uint8_t qlo_x[8], qlo_y[8], qlo_z[8];
+    uint8_t qhi_x[8], qhi_y[8], qhi_z[8];
+};
+static_assert(sizeof(CwbvhNode) == 80, "CwbvhNode is 80 bytes");
+
+// The 8-wide tree of a binary one (its own triangle order); root at node 0.
+struct CwbvhView {
+    const CwbvhNode* nodes = nullptr;
+    const PackedTri* tris = nullptr;
+    int32_t node_count = 0;
+    int32_t tri_count = 0;
+    int32_t depth = 0;  // longest root-to-leaf path in wide nodes
+};
+
 // What kernels take by value. The root is node 0. Works for host and device memory alike.
+// `wide` is the tree's 8-wide collapse when one is attached (attach_cwbvh), else empty; only
+// the cwbvh kernels read it.
 struct BvhView {
     const BvhNode* nodes = nullptr;
     const PackedTri* tris = nullptr;
     int32_t node_count = 0;
     int32_t tri_count = 0;
     int32_t depth = 0;  // longest root-to-leaf path in nodes; the stack kernels check it
+    CwbvhView wide{};
 };
 
 enum class Builder { lbvh, sah };
@@ -112,14 +142,28 @@ struct BuildStats {
     double total_ms = 0;
 };
 
-// Owning host BVH in the traversal layout.
+// An owning host 8-wide tree (collapse_cwbvh).
+struct HostCwbvh {
+    std::vector<CwbvhNode> nodes;
+    std::vector<PackedTri> tris;
+    int32_t depth = 0;
+    CwbvhView view() const {
+        if (nodes.empty()) return {};
+        return {nodes.data(), tris.data(), static_cast<int32_t>(nodes.size()), static_cast<int32_t>(tris.size()),
+                depth};
+    }
+};
+
+// Owning host BVH in the traversal layout, with its 8-wide collapse when attached. Whoever
+// changes nodes or tris clears `wide` (it describes the old tree).
 struct HostBvh {
     std::vector<BvhNode> nodes;
     std::vector<PackedTri> tris;
     int32_t depth = 0;
+    HostCwbvh wide;
     BvhView view() const {
         return {nodes.data(), tris.data(), static_cast<int32_t>(nodes.size()),
-                static_cast<int32_t>(tris.size()), depth};
+                static_cast<int32_t>(tris.size()), depth, wide.view()};
     }
 };
 

@@ -23,7 +23,8 @@ void validate_bvh(const BvhView& bvh, const MeshView& mesh);
 
 // stack_bvh4: the stack traversal over a 4-wide collapse of the tree (HostBvh4), four child
 // boxes per SSE register; the same closest hits as `stack` but for ulp-level ties at box faces.
-enum class CpuKernel { stack, stackless, stack_bvh4, brute_force };
+// ylitie_cwbvh: the compressed 8-wide tree's traversal (bvh.wide, else collapsed per call).
+enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, brute_force };
 const char* to_string(CpuKernel k);
 CpuKernel parse_cpu_kernel(const std::string& s);
 
@@ -49,6 +50,17 @@ struct HostBvh4 {
 HostBvh4 collapse_bvh4(const BvhView& bvh);
 // The `stack_bvh4` kernel: tris are the binary tree's (bvh.tris of the tree it was collapsed from).
 void trace_cpu_bvh4(const HostBvh4& bvh4, const PackedTri* tris, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
+
+// The compressed 8-wide tree of Ylitie et al. 2017 (CwbvhNode), collapsed on the host from a
+// binary tree; attach_cwbvh stores it in bvh.wide, where the ylitie_cwbvh kernels find it.
+HostCwbvh collapse_cwbvh(const BvhView& bvh);
+void attach_cwbvh(HostBvh& bvh);
+// Throws grove::Error unless every primitive of `mesh` is in exactly one leaf slot, with the
+// mesh's vertices, every node is reached once, the depth is right and every quantized child
+// box contains its child's triangles.
+void validate_cwbvh(const CwbvhView& wide, const MeshView& mesh);
+// The `ylitie_cwbvh` kernel on the CPU: the traversal body the GPU kernel runs.
+void trace_cpu_cwbvh(const CwbvhView& wide, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
 
 // The brute-force reference over the mesh itself (no BVH).
 void trace_brute_force(const MeshView& mesh, const Ray* rays, Hit* hits, int64_t n, bool any_hit);

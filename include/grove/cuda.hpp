@@ -70,16 +70,26 @@ private:
     MeshView view_;
 };
 
-// A BVH in device memory in the traversal layout.
+// A BVH in device memory in the traversal layout, with its 8-wide collapse when attached
+// (attach_cwbvh). Builds and uploads replace the wide tree (upload copies h.wide, if any).
 class DeviceBvh {
 public:
     BvhView view() const;
     HostBvh download() const;
     void upload(const HostBvh& h);
+    bool has_cwbvh() const { return wide_node_count > 0; }
 
     DeviceBuffer nodes, tris;
     int32_t node_count = 0, tri_count = 0, depth = 0;
+    DeviceBuffer wide_nodes, wide_tris;
+    int32_t wide_node_count = 0, wide_tri_count = 0, wide_depth = 0;
 };
+
+// Collapses the tree to the compressed 8-wide layout of Ylitie et al. 2017 for the
+// ylitie_cwbvh kernel. The collapse runs on the host (download, collapse_cwbvh, upload).
+void attach_cwbvh(DeviceBvh& bvh);
+// Whether a kernel traverses the 8-wide tree (and so needs attach_cwbvh first).
+bool kernel_needs_cwbvh(const std::string& kernel);
 
 // Reusable scratch of the builders: allocation happens in reserve(), never inside build().
 class BuildWorkspace {

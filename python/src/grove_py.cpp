@@ -460,6 +460,24 @@ struct PyBvh {
 #endif
         return host.view();
     }
+    // The view for a kernel: the 8-wide tree is collapsed on first use of a CWBVH kernel.
+    mutable std::mutex wide_mutex;
+    BvhView view_for(const std::string& kernel) const {
+        const bool wide = kernel == "ylitie_cwbvh" || kernel == "cwbvh" || kernel == "ylitie_cwbvh_persistent";
+        if (wide) {
+            std::lock_guard<std::mutex> lock(wide_mutex);
+#if GROVE_WITH_CUDA
+            if (where.cuda) {
+                if (!dev->has_cwbvh()) cuda::attach_cwbvh(*dev);
+            } else
+#endif
+                if (host_wide.nodes.empty()) host_wide = collapse_cwbvh(host.view());
+        }
+        BvhView v = view();
+        if (wide && !where.cuda) v.wide = host_wide.view();
+        return v;
+    }
+    mutable HostCwbvh host_wide;
     HostBvh host_copy() const {
 #if GROVE_WITH_CUDA
         if (where.cuda) {
@@ -600,7 +618,7 @@ void trace_host(const PyBvh& b, const Ray* rays, Hit* hits, int64_t n, bool any_
         trace_brute_force(b.mesh->mesh.view(), rays, hits, n, any_hit);
         return;
     }
-    trace_cpu(b.view(), rays, hits, n, any_hit, kernel.empty() ? CpuKernel::stack : parse_cpu_kernel(kernel));
+    trace_cpu(b.view_for(kernel), rays, hits, n, any_hit, kernel.empty() ? CpuKernel::stack : parse_cpu_kernel(kernel));
 }
 
 nb::object trace(const PyBvh& b, const RayInput& in, bool any_hit, const std::string& kernel, uintptr_t stream,
@@ -658,7 +676,7 @@ nb::object trace(const PyBvh& b, const RayInput& in, bool any_hit, const std::st
             std::vector<Hit> hits(n);
             if (n > 0) {
                 GROVE_CUDA_CHECK(cudaMemcpyAsync(d_rays.as<Ray>(), r, sizeof(Ray) * n, cudaMemcpyHostToDevice, s));
-                cuda::trace(b.view(), d_rays.as<Ray>(), d_hits.as<Hit>(), n, any_hit, kernel, s);
+                cuda::trace(b.view_for(kernel), d_rays.as<Ray>(), d_hits.as<Hit>(), n, any_hit, kernel, s);
                 GROVE_CUDA_CHECK(cudaMemcpyAsync(hits.data(), d_hits.as<Hit>(), sizeof(Hit) * n,
                                                  cudaMemcpyDeviceToHost, s));
                 GROVE_CUDA_CHECK(cudaStreamSynchronize(s));
@@ -687,7 +705,7 @@ nb::object trace(const PyBvh& b, const RayInput& in, bool any_hit, const std::st
                 }
             }
             Scratch d_hits(sizeof(Hit) * n, s);
-            cuda::trace(b.view(), r, d_hits.as<Hit>(), n, any_hit, kernel, s);
+            cuda::trace(b.view_for(kernel), r, d_hits.as<Hit>(), n, any_hit, kernel, s);
             if (any_hit)
                 unpack_occluded_cuda(d_hits.as<Hit>(), n, out.as<bool>(), s);
             else
@@ -934,7 +952,7 @@ nb::object render(const PyScene& sc, const PyBvh& b, int view, int width, int he
             DeviceGuard g(b.where.id);
             cuda::DeviceBuffer d_rays(sizeof(Ray) * n), d_hits(sizeof(Hit) * n);
             cuda::generate_primary_rays(cam, d_rays.as<Ray>());
-            cuda::trace(b.view(), d_rays.as<Ray>(), d_hits.as<Hit>(), n, false, kernel);
+            cuda::trace(b.view_for(kernel), d_rays.as<Ray>(), d_hits.as<Hit>(), n, false, kernel);
             GROVE_CUDA_CHECK(cudaMemcpy(hits.data(), d_hits.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));
             if (rm == RenderMode::ao) {
                 int64_t m = 0;
@@ -944,7 +962,7 @@ nb::object render(const PyScene& sc, const PyBvh& b, int view, int width, int he
                 const cuda::DeviceMesh& dm = b.mesh->device_mesh(b.where.id);
                 cuda::generate_secondary_rays(dm.view(), d_rays.as<Ray>(), d_hits.as<Hit>(), n, p, d_ao.as<Ray>(),
                                               scratch);
-                cuda::trace(b.view(), d_ao.as<Ray>(), d_occ.as<Hit>(), m, true, kernel);
+                cuda::trace(b.view_for(kernel), d_ao.as<Ray>(), d_occ.as<Hit>(), m, true, kernel);
                 occ.resize(m);
                 if (m)
                     GROVE_CUDA_CHECK(cudaMemcpy(occ.data(), d_occ.data(), sizeof(Hit) * m, cudaMemcpyDeviceToHost));

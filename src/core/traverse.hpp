@@ -35,24 +35,31 @@ struct DirectTriLoader {
     }
 };
 
-// Intersects a leaf's triangles; closest hit narrows hit.t. Returns true when any_hit found one.
+// Intersects triangle i; closest hit narrows hit.t. Ties at equal t go to the smaller
+// primitive index, so the result does not depend on the visiting order and every kernel
+// agrees. Returns true when it recorded a hit.
+template <class TriLoader>
+GROVE_HD bool intersect_tri(int32_t i, const TriLoader& load_tri, const Ray& ray, const RayTriPre& pre, Hit& hit) {
+    Vec3 v0, v1, v2;
+    int32_t prim;
+    load_tri(i, v0, v1, v2, prim);
+    float t, u, v;
+    if (ray_triangle(ray, pre, v0, v1, v2, ray.tmin, hit.t, t, u, v) &&
+        (t < hit.t || hit.prim < 0 || prim < hit.prim)) {
+        hit = {t, prim, u, v};
+        return true;
+    }
+    return false;
+}
+
+// Intersects a leaf's triangles. Returns true when any_hit found one.
 template <bool AnyHit, class TriLoader>
 GROVE_HD bool intersect_leaf(int32_t ref, const TriLoader& load_tri, const Ray& ray, const RayTriPre& pre,
                              Hit& hit) {
     const int32_t first = leaf_first(ref);
     const int32_t end = first + leaf_count(ref);
-    for (int32_t i = first; i < end; ++i) {
-        Vec3 v0, v1, v2;
-        int32_t prim;
-        load_tri(i, v0, v1, v2, prim);
-        float t, u, v;
-        // Ties at equal t go to the smaller primitive index, so every kernel agrees.
-        if (ray_triangle(ray, pre, v0, v1, v2, ray.tmin, hit.t, t, u, v) &&
-            (t < hit.t || hit.prim < 0 || prim < hit.prim)) {
-            hit = {t, prim, u, v};
-            if (AnyHit) return true;
-        }
-    }
+    for (int32_t i = first; i < end; ++i)
+        if (intersect_tri(i, load_tri, ray, pre, hit) && AnyHit) return true;
     return false;
 }
 

@@ -24,7 +24,7 @@ Device default_device() { return cuda_available() ? Device::cuda : Device::cpu; 
 
 std::vector<std::string> kernel_names(Device d) {
     if (d == Device::cuda) return cuda_kernel_names();
-    return {"stack", "stackless_hapala", "stack_bvh4"};
+    return {"stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh"};
 }
 
 namespace {
@@ -33,6 +33,8 @@ struct CpuAccel final : Accel::Impl {
     HostBvh bvh;
     mutable std::once_flag bvh4_once;
     mutable HostBvh4 bvh4;  // collapsed on first use of stack_bvh4
+    mutable std::once_flag wide_once;
+    mutable HostCwbvh wide;  // collapsed on first use of ylitie_cwbvh
     HostBvh host_bvh() const override { return bvh; }
     void trace(const Ray* rays, Hit* hits, int64_t n, bool any_hit, const std::string& kernel) const override {
         const CpuKernel k = kernel.empty() ? CpuKernel::stack : parse_cpu_kernel(kernel);
@@ -41,7 +43,12 @@ struct CpuAccel final : Accel::Impl {
             trace_cpu_bvh4(bvh4, bvh.tris.data(), rays, hits, n, any_hit);
             return;
         }
-        trace_cpu(bvh.view(), rays, hits, n, any_hit, k);
+        BvhView v = bvh.view();
+        if (k == CpuKernel::ylitie_cwbvh) {
+            std::call_once(wide_once, [&] { wide = collapse_cwbvh(v); });
+            v.wide = wide.view();
+        }
+        trace_cpu(v, rays, hits, n, any_hit, k);
     }
 };
 

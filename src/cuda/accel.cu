@@ -1,4 +1,6 @@
 // grove::Accel on the GPU: the mesh and tree stay on the device; rays travel per call.
+#include <mutex>
+
 #include "grove/cuda.hpp"
 #include "grove/error.hpp"
 #include "src/cpu/accel_impl.hpp"
@@ -8,8 +10,9 @@ namespace {
 
 struct CudaAccel final : Accel::Impl {
     cuda::DeviceMesh mesh;
-    cuda::DeviceBvh bvh;
+    mutable cuda::DeviceBvh bvh;
     mutable cuda::DeviceBuffer rays, hits;
+    mutable std::mutex wide_mutex;  // bvh.wide is attached on first use of a CWBVH kernel
 
     CudaAccel(const Mesh& m, const BuildConfig& cfg) : mesh(m.view()) {
         if (cfg.builder == Builder::sah) {
@@ -26,6 +29,10 @@ struct CudaAccel final : Accel::Impl {
         if (n <= 0) return;
         rays.reserve(sizeof(Ray) * n);
         hits.reserve(sizeof(Hit) * n);
+        if (cuda::kernel_needs_cwbvh(kernel)) {
+            std::lock_guard<std::mutex> lock(wide_mutex);
+            if (!bvh.has_cwbvh()) cuda::attach_cwbvh(bvh);
+        }
         GROVE_CUDA_CHECK(cudaMemcpy(rays.data(), r, sizeof(Ray) * n, cudaMemcpyHostToDevice));
         cuda::trace(bvh.view(), rays.as<Ray>(), hits.as<Hit>(), n, any_hit, kernel);
         GROVE_CUDA_CHECK(cudaMemcpy(h, hits.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));

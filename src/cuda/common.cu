@@ -1,7 +1,9 @@
 // CUDA error checks, device queries, buffers, device meshes and BVHs.
+#include <algorithm>
 #include <cstdlib>
 #include <string>
 
+#include "grove/cpu.hpp"
 #include "grove/error.hpp"
 #include "src/cuda/common.cuh"
 
@@ -99,7 +101,10 @@ DeviceMesh::DeviceMesh(const MeshView& h) {
 }
 
 BvhView DeviceBvh::view() const {
-    return {nodes.as<BvhNode>(), tris.as<PackedTri>(), node_count, tri_count, depth};
+    BvhView v{nodes.as<BvhNode>(), tris.as<PackedTri>(), node_count, tri_count, depth};
+    if (wide_node_count > 0)
+        v.wide = {wide_nodes.as<CwbvhNode>(), wide_tris.as<PackedTri>(), wide_node_count, wide_tri_count, wide_depth};
+    return v;
 }
 
 HostBvh DeviceBvh::download() const {
@@ -109,7 +114,40 @@ HostBvh DeviceBvh::download() const {
     h.depth = depth;
     GROVE_CUDA_CHECK(cudaMemcpy(h.nodes.data(), nodes.data(), sizeof(BvhNode) * node_count, cudaMemcpyDeviceToHost));
     GROVE_CUDA_CHECK(cudaMemcpy(h.tris.data(), tris.data(), sizeof(PackedTri) * tri_count, cudaMemcpyDeviceToHost));
+    if (wide_node_count > 0) {
+        h.wide.nodes.resize(wide_node_count);
+        h.wide.tris.resize(wide_tri_count);
+        h.wide.depth = wide_depth;
+        GROVE_CUDA_CHECK(cudaMemcpy(h.wide.nodes.data(), wide_nodes.data(), sizeof(CwbvhNode) * wide_node_count,
+                                    cudaMemcpyDeviceToHost));
+        GROVE_CUDA_CHECK(cudaMemcpy(h.wide.tris.data(), wide_tris.data(), sizeof(PackedTri) * wide_tri_count,
+                                    cudaMemcpyDeviceToHost));
+    }
     return h;
+}
+
+namespace {
+void upload_wide(DeviceBvh& d, const HostCwbvh& w) {
+    d.wide_node_count = 0;
+    if (w.nodes.empty()) return;
+    d.wide_nodes.reserve(sizeof(CwbvhNode) * w.nodes.size());
+    d.wide_tris.reserve(sizeof(PackedTri) * std::max<size_t>(1, w.tris.size()));
+    GROVE_CUDA_CHECK(cudaMemcpy(d.wide_nodes.data(), w.nodes.data(), sizeof(CwbvhNode) * w.nodes.size(),
+                                cudaMemcpyHostToDevice));
+    if (!w.tris.empty())
+        GROVE_CUDA_CHECK(cudaMemcpy(d.wide_tris.data(), w.tris.data(), sizeof(PackedTri) * w.tris.size(),
+                                    cudaMemcpyHostToDevice));
+    d.wide_node_count = static_cast<int32_t>(w.nodes.size());
+    d.wide_tri_count = static_cast<int32_t>(w.tris.size());
+    d.wide_depth = w.depth;
+}
+}  // namespace
+
+void attach_cwbvh(DeviceBvh& bvh) {
+    if (bvh.node_count <= 0) throw Error("attach_cwbvh: the tree has no nodes");
+    bvh.wide_node_count = 0;
+    const HostBvh h = bvh.download();
+    upload_wide(bvh, collapse_cwbvh(h.view()));
 }
 
 void DeviceBvh::upload(const HostBvh& h) {
@@ -120,6 +158,7 @@ void DeviceBvh::upload(const HostBvh& h) {
     node_count = static_cast<int32_t>(h.nodes.size());
     tri_count = static_cast<int32_t>(h.tris.size());
     depth = h.depth;
+    upload_wide(*this, h.wide);
 }
 
 double measure_copy_bandwidth(size_t bytes) {

@@ -15,12 +15,19 @@ const KernelList& kernel_registry() {
         register_core_kernels(k);  // first: core_stack stays the default
         register_aila_kernels(k);
         register_hapala_kernels(k);
+        register_ylitie_kernels(k);
         return k;
     }();
     return r;
 }
 
 const char* default_kernel_name() { return kernel_registry().front().name; }
+
+bool kernel_needs_cwbvh(const std::string& kernel) {
+    for (const auto& k : kernel_registry())
+        if (kernel == k.name) return k.needs_cwbvh;
+    return false;
+}
 
 namespace {
 
@@ -124,6 +131,14 @@ TraceLaunch trace(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, boo
         std::string names;
         for (const auto& k : reg) names += std::string(" ") + k.name;
         throw Error("unknown CUDA kernel '" + want + "' (available:" + names + ")");
+    }
+    if (e->needs_cwbvh) {
+        if (!bvh.wide.nodes || bvh.wide.node_count <= 0)
+            throw Error(std::string("kernel ") + e->name +
+                        " traverses the 8-wide tree: call grove::cuda::attach_cwbvh on the BVH first");
+        if (bvh.wide.depth > traversal_stack_size + 1)
+            throw Error("CWBVH depth " + std::to_string(bvh.wide.depth) + " exceeds the kernel's stack of " +
+                        std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
     }
     if (e->needs_stack && bvh.depth > traversal_stack_size + 1)
         throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds the stack kernels' limit of " +

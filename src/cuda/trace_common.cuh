@@ -32,6 +32,7 @@ struct KernelEntry {
     TraceLauncher launch;
     bool needs_stack;    // bounded by traversal_stack_size
     bool uses_textures;  // needs node_tex / tri_tex
+    bool needs_cwbvh = false;  // traverses bvh.wide (attach_cwbvh)
 };
 
 // Each kernel file has one function adding its kernels; trace.cu calls them all (explicit, so
@@ -41,6 +42,7 @@ const KernelList& kernel_registry();
 void register_core_kernels(KernelList& out);
 void register_aila_kernels(KernelList& out);    // trace_aila.cu
 void register_hapala_kernels(KernelList& out);  // trace_hapala.cu
+void register_ylitie_kernels(KernelList& out);  // trace_ylitie.cu
 
 // Read-only loads through the non-coherent path, as four / three 16-byte loads.
 struct LdgNodeLoader {

@@ -1,0 +1,90 @@
+// Ylitie, Karras, Laine 2017 ("Efficient Incoherent Ray Traversal on GPUs Through Compressed
+// Wide BVHs"): the 8-wide, 80-byte node traversal of src/core/cwbvh.hpp on the GPU.
+//
+//   ylitie_cwbvh             one thread per ray.
+//   ylitie_cwbvh_persistent  persistent warps fetching batches of 32 rays from a counter.
+//
+// The body is the one the CPU backend runs (trace_cwbvh); here only node loads differ (five
+// 16-byte __ldg). The paper's refinements left out so far: the shared-memory top of the
+// stack, triangle postponing for SIMT efficiency, and the SAH-optimal collapse.
+// Under ITS there is nothing to fix: no warp votes, and the persistent fetch is warp-uniform
+// (all 32 lanes call fetch_batch together, from the loop head only).
+#include "src/core/cwbvh.hpp"
+#include "src/cuda/trace_common.cuh"
+#include "src/cuda/warp_launch.cuh"
+
+namespace grove::cuda {
+namespace {
+
+struct LdgCwbvhLoader {
+    const CwbvhNode* nodes;
+    __device__ __forceinline__ CwbvhNode operator()(int32_t i) const {
+        const float4* p = reinterpret_cast<const float4*>(nodes + i);
+        union {
+            float4 f[5];
+            CwbvhNode n;
+        } u;
+#pragma unroll
+        for (int k = 0; k < 5; ++k) u.f[k] = __ldg(p + k);
+        return u.n;
+    }
+};
+
+struct KParams {
+    CwbvhView wide;
+    const Ray* rays;
+    Hit* hits;
+    int n;
+    int* counter;
+};
+
+template <bool AnyHit>
+__device__ __forceinline__ void trace_one(const KParams& p, int i) {
+    const Ray r = load_ray(p.rays, i);
+    store_hit(p.hits, i, trace_cwbvh<AnyHit>(LdgCwbvhLoader{p.wide.nodes}, LdgTriLoader{p.wide.tris}, r));
+}
+
+template <bool AnyHit>
+__global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_kernel(KParams p) {
+    const int i = static_cast<int>(blockIdx.x * blockDim.x + threadIdx.x);
+    if (i < p.n) trace_one<AnyHit>(p, i);
+}
+
+template <bool AnyHit>
+__global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_persistent_kernel(KParams p) {
+    for (;;) {
+        const int base = warp::fetch_batch(p.counter);  // all 32 lanes, warp-uniform
+        if (base >= p.n) return;
+        const int i = base + warp::lane_id();
+        if (i < p.n) trace_one<AnyHit>(p, i);
+    }
+}
+
+using KernelFn = void (*)(KParams);
+
+struct OnePerRay {
+    static constexpr const char* name = "ylitie_cwbvh";
+    static constexpr bool persistent = false;
+    template <bool A> static constexpr KernelFn kernel = ylitie_cwbvh_kernel<A>;
+};
+struct Persistent {
+    static constexpr const char* name = "ylitie_cwbvh_persistent";
+    static constexpr bool persistent = true;
+    template <bool A> static constexpr KernelFn kernel = ylitie_cwbvh_persistent_kernel<A>;
+};
+
+template <class Tag>
+TraceLaunch launch(const TraceArgs& a) {
+    return warp::launch_chunked<Tag>(a, [&](int64_t off, int n, int* counter) {
+        return KParams{a.bvh.wide, a.rays + off, a.hits + off, n, counter};
+    });
+}
+
+}  // namespace
+
+void register_ylitie_kernels(KernelList& out) {
+    out.push_back({OnePerRay::name, launch<OnePerRay>, false, false, true});
+    out.push_back({Persistent::name, launch<Persistent>, false, false, true});
+}
+
+}  // namespace grove::cuda
