@@ -6,6 +6,7 @@
 #include <random>
 
 #include "grove/grove.hpp"
+#include "src/core/cwbvh.hpp"
 #include "src/core/traverse.hpp"
 #include "tests/test_util.hpp"
 
@@ -252,4 +253,110 @@ TEST(Traverse, ChildBoxTestMatchesScalar) {
         ++checked;
     }
     EXPECT_GT(hits, checked / 20);
+}
+
+// The 8-wide collapse passes its structural check (every primitive once, quantized boxes
+// around their children) on LBVH and SAH trees of every leaf size, on tiny meshes and on a
+// mesh far from the origin; the check catches a corrupted node.
+TEST(Traverse, CwbvhCollapseIsValid) {
+    Mesh far = generate_soup(2000, 8);
+    for (Vec3& v : far.vertices) v = {v.x * 1e-3f + 1e4f, v.y * 1e-3f - 3e3f, v.z + 7.0f};
+    Mesh one;
+    one.vertices = {{0, 0, 0}, {1, 0, 0}, {0, 1, 0}};
+    one.indices = {0, 1, 2};
+    for (const Mesh& m : {generate_hairball(5000, 3), generate_terrain(4000, 3), generate_soup(7, 2), far, one})
+        for (int leaf : {1, 3, 4, 8, 15})
+            for (Builder bu : {Builder::lbvh, Builder::sah}) {
+                BuildConfig cfg;
+                cfg.max_leaf_size = leaf;
+                cfg.builder = bu;
+                const HostBvh b = build_bvh_cpu(m.view(), cfg);
+                const HostCwbvh w = collapse_cwbvh(b.view());
+                SCOPED_TRACE(m.name + " leaf " + std::to_string(leaf) + " " + to_string(bu));
+                EXPECT_NO_THROW(validate_cwbvh(w.view(), m.view()));
+                EXPECT_LE(w.depth, b.depth);
+                // Leaves of more than 3 triangles take several slots (and past 8, a node of their own).
+                if (m.triangle_count() > 1000 && leaf <= 4) EXPECT_LT(w.nodes.size(), b.nodes.size() / 2);
+            }
+    const Mesh m = generate_hairball(3000, 5);
+    const HostBvh b = build_bvh_cpu(m.view());
+    const HostCwbvh good = collapse_cwbvh(b.view());
+    auto corrupt = [&](auto change) {
+        HostCwbvh w = good;
+        change(w);
+        return w;
+    };
+    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { w.nodes[0].qhi_x[0] = 0, w.nodes[0].qhi_x[1] = 0, w.nodes[0].qhi_x[2] = 0; }).view(), m.view()), Error);
+    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { std::swap(w.tris[0], w.tris[1]); w.tris[1] = w.tris[0]; }).view(), m.view()), Error);
+    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { w.nodes[0].imask ^= 0xFF; }).view(), m.view()), Error);
+    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { w.depth += 1; }).view(), m.view()), Error);
+    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { w.tris.pop_back(); }).view(), m.view()), Error);
+}
+
+// The quantized plane test is conservative: whenever ray_box hits a child's true box, the
+// node's test reports that child, for random boxes (flat ones too, and children on the
+// node's faces) and rays with zero, tiny and huge direction components, and rays that start
+// on a box face or run inside a face's plane.
+TEST(Traverse, CwbvhBoxTestIsConservative) {
+    std::mt19937 rng(17);
+    std::uniform_real_distribution<float> u(-10.0f, 10.0f), u01(0.0f, 1.0f);
+    auto pick_dir = [&]() {
+        const float choices[] = {0.0f, -0.0f, 1e-30f, -1e-30f, 1e30f};
+        std::uniform_int_distribution<int> c(0, 7);
+        const int k = c(rng);
+        return k < 5 ? choices[k] : u(rng);
+    };
+    int64_t true_hits = 0, extra = 0;
+    for (int it = 0; it < 20000; ++it) {
+        // Eight triangles' worth of child boxes, one leaf slot each (a single-triangle leaf per slot).
+        Mesh m;
+        const float scale = std::pow(10.0f, static_cast<float>(it % 7) - 3.0f);
+        const Vec3 off{u(rng) * 100.0f, u(rng), u(rng) * 1000.0f};
+        for (int t = 0; t < 8; ++t) {
+            const uint32_t base = static_cast<uint32_t>(m.vertices.size());
+            for (int k = 0; k < 3; ++k) {
+                Vec3 v{u(rng) * scale + off.x, u(rng) * scale + off.y, u(rng) * scale + off.z};
+                if (it % 5 == 0) v.z = off.z;  // flat in z
+                m.vertices.push_back(v);
+            }
+            m.indices.insert(m.indices.end(), {base, base + 1, base + 2});
+        }
+        BuildConfig cfg;
+        cfg.max_leaf_size = 1;
+        const HostBvh b = build_bvh_cpu(m.view(), cfg);
+        const HostCwbvh w = collapse_cwbvh(b.view());
+        ASSERT_EQ(w.nodes.size(), 1u);
+        const CwbvhNode& n = w.nodes[0];
+        for (int r = 0; r < 8; ++r) {
+            // Aim at a vertex of a random triangle, or start on one, or run along a face.
+            const PackedTri& t = w.tris[rng() % 8];
+            Ray ray{};
+            ray.dir = {pick_dir(), pick_dir(), pick_dir()};
+            if (ray.dir.x == 0 && ray.dir.y == 0 && ray.dir.z == 0) ray.dir.x = 1;
+            const Vec3 target = r % 2 ? t.v0 : t.v1;
+            const float back = r % 3 == 0 ? 0.0f : u01(rng) * 5.0f * scale;
+            ray.org = {target.x - ray.dir.x * back, target.y - ray.dir.y * back, target.z - ray.dir.z * back};
+            if (!is_finite(ray.org)) ray.org = target;
+            ray.tmin = 0;
+            ray.tmax = INFINITY;
+            const RayBoxPre pre = make_ray_box_pre(ray);
+            const uint32_t got = cwbvh_intersect_children(n, pre, cwbvh_oct_inv(ray), ray.tmin, ray.tmax);
+            for (int s = 0; s < 8; ++s) {
+                if (n.meta[s] == 0) continue;
+                const PackedTri& c = w.tris[n.tri_base + (n.meta[s] & 0x1F)];
+                const Aabb box = merge(merge(merge(empty_box(), c.v0), c.v1), c.v2);
+                float tn;
+                const bool exact = ray_box(pre, box, ray.tmin, ray.tmax, tn);
+                const bool reported = (got >> (n.meta[s] & 0x1F)) & 1;
+                if (exact) {
+                    ++true_hits;
+                    ASSERT_TRUE(reported) << "iteration " << it << " ray " << r << " slot " << s;
+                } else {
+                    extra += reported;
+                }
+            }
+        }
+    }
+    EXPECT_GT(true_hits, 20000);
+    RecordProperty("extra_hits", static_cast<int>(extra));
 }
