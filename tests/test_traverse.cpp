@@ -340,7 +340,8 @@ TEST(Traverse, CwbvhBoxTestIsConservative) {
             ray.tmin = 0;
             ray.tmax = INFINITY;
             const RayBoxPre pre = make_ray_box_pre(ray);
-            const uint32_t got = cwbvh_intersect_children(n, pre, cwbvh_oct_inv(ray), ray.tmin, ray.tmax);
+            const uint32_t got = cwbvh_intersect_children(DirectCwbvhLoader{w.nodes.data()}(0), pre, cwbvh_oct_inv(ray),
+                                                          ray.tmin, ray.tmax);
             for (int s = 0; s < 8; ++s) {
                 if (n.meta[s] == 0) continue;
                 const PackedTri& c = w.tris[n.tri_base + (n.meta[s] & 0x1F)];

@@ -38,52 +38,102 @@ GROVE_HD float cw_exp2(uint32_t e) {
 #endif
 }
 
-// The plane distances are computed as q * (2^e * inv) + (p - org) * inv, the form that
-// needs one FMA per plane. That form's rounding error is bounded by the operands' size, not
-// the result's, so each axis's interval is widened by 8 ulp of |p - org| * |inv| + 255 * |step|
-// (covering the subtraction, both products, the sum and the reciprocal): the test is
+// The node as the kernels read it: twenty 32-bit words (five 16-byte loads), little-endian:
+// 0-2 p, 3 ex | ey << 8 | ez << 16 | imask << 24, 4 child_base, 5 tri_base, 6-7 meta,
+// 8-9 qlo_x, 10-11 qlo_y, 12-13 qlo_z, 14-15 qhi_x, 16-17 qhi_y, 18-19 qhi_z.
+struct CwbvhWords {
+    uint32_t w[20];
+};
+static_assert(sizeof(CwbvhWords) == sizeof(CwbvhNode), "CwbvhWords mirrors CwbvhNode");
+
+GROVE_HD float cw_as_float(uint32_t bits) {
+#if GROVE_ON_DEVICE
+    return __uint_as_float(bits);
+#else
+    float f;
+    std::memcpy(&f, &bits, sizeof f);
+    return f;
+#endif
+}
+
+// Byte k of a word, as the float 2^23 + 256 * byte: one PRMT on the device instead of an I2F
+// (a quarter-rate conversion), exact on both.
+GROVE_HD float cw_byte_float(uint32_t word, int k) {
+#if GROVE_ON_DEVICE
+    return __uint_as_float(__byte_perm(word, 0x4B000000u, 0x7404u | (static_cast<uint32_t>(k) << 4)));
+#else
+    return cw_as_float(0x4B000000u | (((word >> (8 * k)) & 0xFFu) << 8));
+#endif
+}
+
+// With f = 2^23 + 256 q, a plane's distance is (p + q 2^e - org) * inv = f * (step / 256) +
+// ((p - org) * inv - 2^15 step), one FMA, step = 2^e * inv. Its rounding error is bounded by the
+// operands' size, not the result's, so each axis's interval is widened by 8 ulp of
+// |p - org| * |inv| + 2^15 |step| (covering the subtraction, the products, the sums and the
+// reciprocal), plus a tiny absolute term for steps in the denormal range: the test is
 // conservative, and the quantized boxes already contain the true ones, so no box that the
-// ray touches is culled. The widening is ~5e-7 of the node's extent.
+// ray touches is culled. The widening is 1/64 of a quantization step (~6e-5 of the extent).
 constexpr float cwbvh_margin = 4.76837158203125e-07f;  // 8 * 2^-24
+constexpr float cwbvh_tiny = 1e-35f;
 
 struct CwbvhAxis {
-    float step;    // 2^e * inv
-    float lo, hi;  // (p - org) * inv, widened down and up
+    float step;    // 2^e * inv / 256
+    float lo, hi;  // (p - org) * inv - 2^15 * 2^e * inv, widened down and up
 };
 GROVE_HD CwbvhAxis cwbvh_axis(float p, uint32_t e, float org, float inv) {
     const float a = (p - org) * inv;
-    const float step = cw_exp2(e) * inv;  // exact: a power of two times inv
-    const float err = cwbvh_margin * (fabsf(a) + 255.0f * fabsf(step));
-    return {step, a - err, a + err};
+    const float step = cw_exp2(e) * inv;  // exact, unless it underflows
+    const float base = a - 32768.0f * step;
+    const float err = cwbvh_margin * (fabsf(a) + 32768.0f * fabsf(step)) + cwbvh_tiny;
+    return {step * 0.00390625f, base - err, base + err};
 }
 
 // Tests the node's eight child boxes against [tmin, tmax]. Returns the hit mask: inner
 // children at bit 24 + (slot ^ oct_inv), leaf triangles at their offsets in bits 0-23.
-GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhNode& n, const RayBoxPre& pre, uint32_t oct_inv, float tmin,
+// Per node, the near and far planes are picked per axis for four children at once (a
+// negative inverse makes hi the near plane), and the meta bytes are decoded four at a time
+// (Ylitie et al.'s SWAR form).
+GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv, float tmin,
                                            float tmax) {
-    const CwbvhAxis ax = cwbvh_axis(n.px, n.ex, pre.org.x, pre.inv_dir.x);
-    const CwbvhAxis ay = cwbvh_axis(n.py, n.ey, pre.org.y, pre.inv_dir.y);
-    const CwbvhAxis az = cwbvh_axis(n.pz, n.ez, pre.org.z, pre.inv_dir.z);
-    // For a negative inverse the hi plane is the near one.
+    const uint32_t e = n.w[3];
+    const CwbvhAxis ax = cwbvh_axis(cw_as_float(n.w[0]), e & 0xFFu, pre.org.x, pre.inv_dir.x);
+    const CwbvhAxis ay = cwbvh_axis(cw_as_float(n.w[1]), (e >> 8) & 0xFFu, pre.org.y, pre.inv_dir.y);
+    const CwbvhAxis az = cwbvh_axis(cw_as_float(n.w[2]), (e >> 16) & 0xFFu, pre.org.z, pre.inv_dir.z);
     const bool nx = pre.inv_dir.x < 0.0f, ny = pre.inv_dir.y < 0.0f, nz = pre.inv_dir.z < 0.0f;
+    const uint32_t oct_inv4 = oct_inv * 0x01010101u;
     uint32_t hits = 0;
 #if GROVE_ON_DEVICE
 #pragma unroll
 #endif
-    for (int k = 0; k < 8; ++k) {
-        const uint32_t meta = n.meta[k];
-        const float lx = n.qlo_x[k], hx = n.qhi_x[k];
-        const float ly = n.qlo_y[k], hy = n.qhi_y[k];
-        const float lz = n.qlo_z[k], hz = n.qhi_z[k];
-        const float near_x = (nx ? hx : lx) * ax.step + ax.lo, far_x = (nx ? lx : hx) * ax.step + ax.hi;
-        const float near_y = (ny ? hy : ly) * ay.step + ay.lo, far_y = (ny ? ly : hy) * ay.step + ay.hi;
-        const float near_z = (nz ? hz : lz) * az.step + az.lo, far_z = (nz ? lz : hz) * az.step + az.hi;
-        const float tn = max_f(max_f(near_x, near_y), max_f(near_z, tmin));
-        const float tf = min_f(min_f(far_x, far_y), min_f(far_z, tmax));
-        if (meta != 0 && tn <= tf) {
-            const bool inner = (meta & 0x18u) == 0x18u;  // offset field 24..31
-            const uint32_t bit = inner ? ((meta ^ oct_inv) & 0x1Fu) : (meta & 0x1Fu);
-            hits |= (meta >> 5) << bit;
+    for (int half = 0; half < 2; ++half) {
+        const uint32_t meta4 = n.w[6 + half];
+        const uint32_t is_inner4 = (meta4 & (meta4 << 1)) & 0x10101010u;  // offset field 24..31
+        const uint32_t inner_mask4 = (is_inner4 >> 4) * 0xFFu;
+        const uint32_t bit_index4 = (meta4 ^ (oct_inv4 & inner_mask4)) & 0x1F1F1F1Fu;
+        const uint32_t child_bits4 = (meta4 >> 5) & 0x07070707u;
+        const uint32_t lx = n.w[8 + half], hx = n.w[14 + half];
+        const uint32_t ly = n.w[10 + half], hy = n.w[16 + half];
+        const uint32_t lz = n.w[12 + half], hz = n.w[18 + half];
+        const uint32_t near_x = nx ? hx : lx, far_x = nx ? lx : hx;
+        const uint32_t near_y = ny ? hy : ly, far_y = ny ? ly : hy;
+        const uint32_t near_z = nz ? hz : lz, far_z = nz ? lz : hz;
+#if GROVE_ON_DEVICE
+#pragma unroll
+#endif
+        for (int k = 0; k < 4; ++k) {
+            const float tnx = cw_byte_float(near_x, k) * ax.step + ax.lo;
+            const float tfx = cw_byte_float(far_x, k) * ax.step + ax.hi;
+            const float tny = cw_byte_float(near_y, k) * ay.step + ay.lo;
+            const float tfy = cw_byte_float(far_y, k) * ay.step + ay.hi;
+            const float tnz = cw_byte_float(near_z, k) * az.step + az.lo;
+            const float tfz = cw_byte_float(far_z, k) * az.step + az.hi;
+            const float tn = max_f(max_f(tnx, tny), max_f(tnz, tmin));
+            const float tf = min_f(min_f(tfx, tfy), min_f(tfz, tmax));
+            if (tn <= tf) {  // empty slots have no child bits
+                const uint32_t child_bits = (child_bits4 >> (8 * k)) & 0xFFu;
+                const uint32_t bit_index = (bit_index4 >> (8 * k)) & 0xFFu;
+                hits |= child_bits << bit_index;
+            }
         }
     }
     return hits;
@@ -118,11 +168,11 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
             }
             const uint32_t slot = static_cast<uint32_t>(bit - 24) ^ oct_inv;
             const uint32_t index = node_base + cw_popc(imask & ((1u << slot) - 1u));
-            const CwbvhNode n = load_node(static_cast<int32_t>(index));
+            const CwbvhWords n = load_node(static_cast<int32_t>(index));
             const uint32_t h = cwbvh_intersect_children(n, bpre, oct_inv, ray.tmin, hit.t);
-            node_base = n.child_base;
-            node_bits = (h & 0xFF000000u) | n.imask;
-            tri_base = n.tri_base;
+            node_base = n.w[4];
+            node_bits = (h & 0xFF000000u) | (n.w[3] >> 24);
+            tri_base = n.w[5];
             tri_bits = h & 0x00FFFFFFu;
         }
         while (tri_bits) {
@@ -142,7 +192,11 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
 
 struct DirectCwbvhLoader {
     const CwbvhNode* nodes;
-    GROVE_HD CwbvhNode operator()(int32_t i) const { return nodes[i]; }
+    GROVE_HD CwbvhWords operator()(int32_t i) const {
+        CwbvhWords w;
+        std::memcpy(&w, nodes + i, sizeof w);
+        return w;
+    }
 };
 
 }  // namespace grove

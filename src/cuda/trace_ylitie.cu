@@ -18,15 +18,18 @@ namespace {
 
 struct LdgCwbvhLoader {
     const CwbvhNode* nodes;
-    __device__ __forceinline__ CwbvhNode operator()(int32_t i) const {
-        const float4* p = reinterpret_cast<const float4*>(nodes + i);
-        union {
-            float4 f[5];
-            CwbvhNode n;
-        } u;
+    __device__ __forceinline__ CwbvhWords operator()(int32_t i) const {
+        const uint4* p = reinterpret_cast<const uint4*>(nodes + i);
+        CwbvhWords w;
 #pragma unroll
-        for (int k = 0; k < 5; ++k) u.f[k] = __ldg(p + k);
-        return u.n;
+        for (int k = 0; k < 5; ++k) {
+            const uint4 v = __ldg(p + k);
+            w.w[4 * k] = v.x;
+            w.w[4 * k + 1] = v.y;
+            w.w[4 * k + 2] = v.z;
+            w.w[4 * k + 3] = v.w;
+        }
+        return w;
     }
 };
 
