@@ -47,6 +47,8 @@ from grove_study import check, stats  # noqa: E402
 STACK_PREFIXES = ("aila_",)
 STACK_NAMES = ("core_stack", "stack", "while_while")
 STACKLESS_NAMES = ("core_stackless",)
+WIDE_PREFIXES = ("ylitie_",)  # wide-BVH kernels, beyond the seed
+WIDE_NAMES = ("stack_bvh4",)
 
 
 def progress(msg: str) -> None:
@@ -54,9 +56,12 @@ def progress(msg: str) -> None:
 
 
 def kernel_family(name: str) -> str:
-    """stack (Aila-Laine family and the stack baselines), stackless (Hapala family) or other."""
+    """stack (Aila-Laine family and the stack baselines), stackless (Hapala family), wide (wide
+    BVHs: Ylitie et al.'s compressed 8-wide tree, the CPU's 4-wide one) or other."""
     if name.startswith(STACK_PREFIXES) or name in STACK_NAMES:
         return "stack"
+    if name.startswith(WIDE_PREFIXES) or name in WIDE_NAMES:
+        return "wide"
     if name.startswith("stackless") or name in STACKLESS_NAMES:
         return "stackless"
     return "other"
@@ -354,7 +359,7 @@ def fig_kernels(data: Data, out: Path, figures: list) -> None:
     fams: dict[tuple, list[dict]] = defaultdict(list)
     for r in traces:
         fams[(kernel_family(r["kernel"]), r["mode"])].append(r)
-    order = {"stack": 0, "stackless": 1, "other": 2, "same": 0, "fresh": 1, "same+sorted": 2, "fresh+sorted": 3}
+    order = {"stack": 0, "stackless": 1, "wide": 2, "other": 3, "same": 0, "fresh": 1, "same+sorted": 2, "fresh+sorted": 3}
     for (fam, mode), recs in sorted(fams.items(), key=lambda kv: (order[kv[0][0]], order[kv[0][1]])):
         rows = list(OrderedDict.fromkeys((r["_device"], r["scene"]) for r in recs))
         cols = [t for t in ("primary", "ao", "diffuse") if any(r["ray_type"] == t for r in recs)]

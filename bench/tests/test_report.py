@@ -102,6 +102,8 @@ def test_kernel_families():
     assert report.kernel_family("core_stack") == "stack"
     assert report.kernel_family("stackless_sp_tex") == "stackless"
     assert report.kernel_family("core_stackless") == "stackless"
+    assert report.kernel_family("ylitie_cwbvh") == "wide"
+    assert report.kernel_family("stack_bvh4") == "wide"
     assert report.kernel_family("brute_force") == "other"
 
 
