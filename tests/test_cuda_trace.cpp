@@ -37,6 +37,24 @@ void upload(cuda::DeviceBuffer& b, const std::vector<T>& v) {
     if (!v.empty()) GROVE_CUDA_CHECK(cudaMemcpy(b.data(), v.data(), sizeof(T) * v.size(), cudaMemcpyHostToDevice));
 }
 
+// Page-locked host memory for the hits (the full-size check downloads ~400 MB per kernel).
+struct PinnedHits {
+    Hit* p = nullptr;
+    size_t n = 0;
+    ~PinnedHits() {
+        if (p) cudaFreeHost(p);
+    }
+    Hit* get(size_t want) {
+        if (want > n) {
+            if (p) GROVE_CUDA_CHECK(cudaFreeHost(p));
+            p = nullptr;
+            GROVE_CUDA_CHECK(cudaMallocHost(reinterpret_cast<void**>(&p), sizeof(Hit) * want));
+            n = want;
+        }
+        return p;
+    }
+};
+
 // Runs every kernel on the rays; closest hits against `ref` (CPU), any hits against it too.
 void check_all_kernels(const Mesh& m, const BvhView& dbvh, const std::vector<Ray>& rays, const std::vector<Hit>& ref,
                        const std::string& what) {
@@ -44,16 +62,19 @@ void check_all_kernels(const Mesh& m, const BvhView& dbvh, const std::vector<Ray
     upload(dr, rays);
     dh.reserve(sizeof(Hit) * std::max<size_t>(1, rays.size()));
     const int64_t n = static_cast<int64_t>(rays.size());
+    static PinnedHits host;
+    Hit* h = host.get(std::max<size_t>(1, rays.size()));
     for (const auto& k : cuda::kernel_names()) {
         SCOPED_TRACE(what + " kernel " + k);
         cuda::trace(dbvh, dr.as<Ray>(), dh.as<Hit>(), n, false, k);
+        if (n) GROVE_CUDA_CHECK(cudaMemcpy(h, dh.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));
         GROVE_CUDA_CHECK(cudaDeviceSynchronize());
-        const auto closest = download<Hit>(dh, n);
         // FMA contraction on the GPU moves t by a few ulps.
-        EXPECT_TRUE(test::same_closest(m, rays, ref, closest, 2e-5f, 1e-4f));
+        EXPECT_TRUE(test::same_closest(m, rays.data(), ref.data(), h, n, 2e-5f, 1e-4f));
         cuda::trace(dbvh, dr.as<Ray>(), dh.as<Hit>(), n, true, k);
+        if (n) GROVE_CUDA_CHECK(cudaMemcpy(h, dh.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));
         GROVE_CUDA_CHECK(cudaDeviceSynchronize());
-        EXPECT_TRUE(test::same_occlusion(ref, download<Hit>(dh, n)));
+        EXPECT_TRUE(test::same_occlusion(ref.data(), h, n));
     }
 }
 

@@ -2,7 +2,9 @@
 #pragma once
 #include <cmath>
 #include <random>
+#include <algorithm>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -66,39 +68,63 @@ inline bool prim_hit_at(const Mesh& m, const Ray& r, int32_t prim, float t, floa
 // Closest hit: the same nearest t (within rel_tol) and the same prim. Tie rule: where two
 // triangles are hit at the same t (within tie_tol, e.g. duplicate triangles), either one is
 // accepted, provided the other one really is hit there.
+// Counts the indices in [0, n) where bad(i), in parallel chunks; `first` is the smallest one.
+template <class Bad>
+int64_t count_bad(int64_t n, int64_t& first, Bad bad) {
+    const int64_t threads = std::max<int64_t>(1, std::min<int64_t>(std::thread::hardware_concurrency(), n / 65536 + 1));
+    std::vector<int64_t> counts(threads, 0), firsts(threads, -1);
+    std::vector<std::thread> pool;
+    for (int64_t k = 0; k < threads; ++k)
+        pool.emplace_back([&, k] {
+            for (int64_t i = n * k / threads; i < n * (k + 1) / threads; ++i)
+                if (bad(i) && counts[k]++ == 0) firsts[k] = i;
+        });
+    for (auto& t : pool) t.join();
+    int64_t total = 0;
+    first = -1;
+    for (int64_t k = 0; k < threads; ++k) {
+        total += counts[k];
+        if (first < 0 && firsts[k] >= 0) first = firsts[k];
+    }
+    return total;
+}
+
+inline ::testing::AssertionResult same_closest(const Mesh& m, const Ray* rays, const Hit* ref, const Hit* got, int64_t n,
+                                               float rel_tol = 0.0f, float tie_tol = 1e-5f) {
+    auto bad = [&](int64_t i) {
+        const Hit& a = ref[i];
+        const Hit& b = got[i];
+        if (a.prim < 0 || b.prim < 0) return a.prim != b.prim;
+        if (a.prim == b.prim) return !(std::fabs(a.t - b.t) <= rel_tol * std::max(1.0f, std::fabs(a.t)));
+        const float tol = std::max(rel_tol, tie_tol);
+        return !(std::fabs(a.t - b.t) <= tol * std::max(1.0f, std::fabs(a.t)) && prim_hit_at(m, rays[i], b.prim, a.t, tol));
+    };
+    int64_t first = -1;
+    const int64_t count = count_bad(n, first, bad);
+    if (count == 0) return ::testing::AssertionSuccess();
+    const Hit& a = ref[first];
+    const Hit& b = got[first];
+    return ::testing::AssertionFailure() << count << " of " << n << " rays differ; first: ray " << first << ": ref (t="
+                                         << a.t << ", prim=" << a.prim << ") got (t=" << b.t << ", prim=" << b.prim << ")";
+}
 inline ::testing::AssertionResult same_closest(const Mesh& m, const std::vector<Ray>& rays, const std::vector<Hit>& ref,
                                                const std::vector<Hit>& got, float rel_tol = 0.0f,
                                                float tie_tol = 1e-5f) {
-    int64_t bad = 0;
-    std::string first;
-    for (size_t i = 0; i < rays.size(); ++i) {
-        const Hit& a = ref[i];
-        const Hit& b = got[i];
-        bool ok;
-        if (a.prim < 0 || b.prim < 0) {
-            ok = a.prim == b.prim;
-        } else if (a.prim == b.prim) {
-            ok = std::fabs(a.t - b.t) <= rel_tol * std::max(1.0f, std::fabs(a.t));
-        } else {
-            const float tol = std::max(rel_tol, tie_tol);
-            ok = std::fabs(a.t - b.t) <= tol * std::max(1.0f, std::fabs(a.t)) && prim_hit_at(m, rays[i], b.prim, a.t, tol);
-        }
-        if (!ok && bad++ == 0)
-            first = "ray " + std::to_string(i) + ": ref (t=" + std::to_string(a.t) + ", prim=" + std::to_string(a.prim) +
-                    ") got (t=" + std::to_string(b.t) + ", prim=" + std::to_string(b.prim) + ")";
-    }
-    if (bad == 0) return ::testing::AssertionSuccess();
-    return ::testing::AssertionFailure() << bad << " of " << rays.size() << " rays differ; first: " << first;
+    if (ref.size() != rays.size() || got.size() != rays.size())
+        return ::testing::AssertionFailure() << "hit counts differ from the ray count";
+    return same_closest(m, rays.data(), ref.data(), got.data(), static_cast<int64_t>(rays.size()), rel_tol, tie_tol);
 }
 
 // Any hit: hit/miss equals the closest-hit result against the same tmax.
+inline ::testing::AssertionResult same_occlusion(const Hit* closest, const Hit* any, int64_t n) {
+    int64_t first = -1;
+    const int64_t count = count_bad(n, first, [&](int64_t i) { return (closest[i].prim >= 0) != (any[i].prim >= 0); });
+    if (count == 0) return ::testing::AssertionSuccess();
+    return ::testing::AssertionFailure() << count << " of " << n << " rays differ; first: ray " << first;
+}
 inline ::testing::AssertionResult same_occlusion(const std::vector<Hit>& closest, const std::vector<Hit>& any) {
-    int64_t bad = 0;
-    size_t first = 0;
-    for (size_t i = 0; i < closest.size(); ++i)
-        if ((closest[i].prim >= 0) != (any[i].prim >= 0) && bad++ == 0) first = i;
-    if (bad == 0) return ::testing::AssertionSuccess();
-    return ::testing::AssertionFailure() << bad << " of " << closest.size() << " rays differ; first: ray " << first;
+    if (closest.size() != any.size()) return ::testing::AssertionFailure() << "hit counts differ";
+    return same_occlusion(closest.data(), any.data(), static_cast<int64_t>(closest.size()));
 }
 
 }  // namespace grove::test
