@@ -31,6 +31,26 @@ struct Item {
     bool wrap = false;       // a leaf that became a wide node of its own
 };
 
+// At most eight children (plus room for a node's two before wrapping), without allocations:
+// the collapse makes one of these per wide node.
+struct Items {
+    Item v[10];
+    int n = 0;
+    void push_back(const Item& it) { v[n++] = it; }
+    Item* begin() { return v; }
+    Item* end() { return v + n; }
+    const Item* begin() const { return v; }
+    const Item* end() const { return v + n; }
+    size_t size() const { return static_cast<size_t>(n); }
+    bool empty() const { return n == 0; }
+    Item& operator[](size_t i) { return v[i]; }
+    const Item& operator[](size_t i) const { return v[i]; }
+    void erase_at(int i) {
+        for (int k = i; k + 1 < n; ++k) v[k] = v[k + 1];
+        --n;
+    }
+};
+
 int slots_of(const Item& it) { return it.node >= 0 || it.wrap ? 1 : (it.count + 2) / 3; }
 
 double area(const Aabb& b) {
@@ -51,23 +71,28 @@ struct Collapser {
         return box;
     }
 
-    void add_child(std::vector<Item>& items, const BvhNode& n, int k) const {
+    void add_child(Items& items, const BvhNode& n, int k) const {
         const int32_t ref = n.child[k];
         if (!is_leaf_ref(ref)) {
             items.push_back({child_box(n, k), ref, 0, 0, false});
         } else if (leaf_count(ref) > 0) {  // the empty leaf of a one-leaf tree takes no slot
-            items.push_back({tris_box(leaf_first(ref), leaf_count(ref)), -1, leaf_first(ref), leaf_count(ref), false});
+            items.push_back({child_box(n, k), -1, leaf_first(ref), leaf_count(ref), false});
         }
     }
 
-    static int total_slots(const std::vector<Item>& items) {
+    static int child_slots(const BvhNode& n, int k) {
+        const int32_t ref = n.child[k];
+        return is_leaf_ref(ref) ? (leaf_count(ref) + 2) / 3 : 1;
+    }
+
+    static int total_slots(const Items& items) {
         int s = 0;
         for (const Item& it : items) s += slots_of(it);
         return s;
     }
 
     // Fills wide node `me` from the binary node's children (or a wrapped leaf).
-    void fill(uint32_t me, std::vector<Item> items, int depth) {
+    void fill(uint32_t me, Items items, int depth) {
         out.depth = std::max(out.depth, depth);
         // Wrap the largest leaves until the children fit.
         while (total_slots(items) > 8) {
@@ -80,34 +105,36 @@ struct Collapser {
             const int total = total_slots(items);
             int best = -1;
             double best_area = -1;
-            std::vector<Item> best_kids;
             for (size_t k = 0; k < items.size(); ++k) {
                 if (items[k].node < 0) continue;
-                std::vector<Item> kids;
                 const BvhNode& n = b.nodes[items[k].node];
-                add_child(kids, n, 0);
-                add_child(kids, n, 1);
-                if (total - 1 + total_slots(kids) > 8) continue;
+                if (total - 1 + child_slots(n, 0) + child_slots(n, 1) > 8) continue;
                 const double a = area(items[k].box);
                 if (a > best_area) {
                     best = static_cast<int>(k);
                     best_area = a;
-                    best_kids = std::move(kids);
                 }
             }
             if (best < 0) break;
-            items.erase(items.begin() + best);
-            items.insert(items.end(), best_kids.begin(), best_kids.end());
+            const BvhNode& n = b.nodes[items[best].node];
+            items.erase_at(best);
+            add_child(items, n, 0);
+            add_child(items, n, 1);
         }
         // One entry per slot: leaves split into runs of at most three triangles.
-        std::vector<Item> slots;
+        Items slots;
         for (const Item& it : items) {
             if (it.node >= 0 || it.wrap) {
                 slots.push_back(it);
                 continue;
             }
+            if (it.count <= 3) {  // the binary tree's box of the leaf
+                slots.push_back(it);
+                continue;
+            }
             for (int32_t f = it.first; f < it.first + it.count; f += 3) {
                 const int32_t c = std::min<int32_t>(3, it.first + it.count - f);
+                if (slots.n == 8) throw Error("collapse_cwbvh: internal error (slot count)");
                 slots.push_back({tris_box(f, c), -1, f, c, false});
             }
         }
@@ -120,28 +147,29 @@ struct Collapser {
         const double cx = 0.5 * (double(node_box.lo.x) + node_box.hi.x);
         const double cy = 0.5 * (double(node_box.lo.y) + node_box.hi.y);
         const double cz = 0.5 * (double(node_box.lo.z) + node_box.hi.z);
-        struct Cost {
-            double c;
-            int i, s;
-        };
-        std::vector<Cost> costs;
-        for (int i = 0; i < static_cast<int>(slots.size()); ++i) {
+        double cost[8][8];
+        const int count = static_cast<int>(slots.size());
+        for (int i = 0; i < count; ++i) {
             const Aabb& bx = slots[i].box;
             const double dx = 0.5 * (double(bx.lo.x) + bx.hi.x) - cx;
             const double dy = 0.5 * (double(bx.lo.y) + bx.hi.y) - cy;
             const double dz = 0.5 * (double(bx.lo.z) + bx.hi.z) - cz;
-            for (int s = 0; s < 8; ++s)
-                costs.push_back({((s & 4) ? -dx : dx) + ((s & 2) ? -dy : dy) + ((s & 1) ? -dz : dz), i, s});
+            for (int s = 0; s < 8; ++s) cost[i][s] = ((s & 4) ? -dx : dx) + ((s & 2) ? -dy : dy) + ((s & 1) ? -dz : dz);
         }
-        std::stable_sort(costs.begin(), costs.end(), [](const Cost& a, const Cost& c) { return a.c < c.c; });
+        // Greedy: the cheapest free (child, slot) pair next; ties to the first child, then slot.
         std::array<int, 8> slot_of_child{};
         slot_of_child.fill(-1);
         std::array<int, 8> child_in_slot{};
         child_in_slot.fill(-1);
-        for (const Cost& c : costs) {
-            if (slot_of_child[c.i] >= 0 || child_in_slot[c.s] >= 0) continue;
-            slot_of_child[c.i] = c.s;
-            child_in_slot[c.s] = c.i;
+        for (int round = 0; round < count; ++round) {
+            int bi = -1, bs = -1;
+            for (int i = 0; i < count; ++i) {
+                if (slot_of_child[i] >= 0) continue;
+                for (int s = 0; s < 8; ++s)
+                    if (child_in_slot[s] < 0 && (bi < 0 || cost[i][s] < cost[bi][bs])) bi = i, bs = s;
+            }
+            slot_of_child[bi] = bs;
+            child_in_slot[bs] = bi;
         }
 
         CwbvhNode n{};
@@ -175,7 +203,7 @@ struct Collapser {
             if (i < 0) continue;
             const Item& it = slots[i];
             if (it.node < 0 && !it.wrap) continue;
-            std::vector<Item> kids;
+            Items kids;
             if (it.wrap) {
                 Item leaf = it;
                 leaf.wrap = false;
@@ -185,14 +213,14 @@ struct Collapser {
                 add_child(kids, bn, 0);
                 add_child(kids, bn, 1);
             }
-            fill(n.child_base + j++, std::move(kids), depth + 1);
+            fill(n.child_base + j++, kids, depth + 1);
         }
     }
 
     // Per axis the smallest power-of-two step with which 255 steps from the node's low
     // corner reach every child's high plane; planes round outwards (floor / ceil), checked
     // in double precision, so each quantized box contains its child's box.
-    static void quantize(CwbvhNode& n, const Aabb& node_box, const std::vector<Item>& slots,
+    static void quantize(CwbvhNode& n, const Aabb& node_box, const Items& slots,
                          const std::array<int, 8>& child_in_slot) {
         uint8_t* qlo[3] = {n.qlo_x, n.qlo_y, n.qlo_z};
         uint8_t* qhi[3] = {n.qhi_x, n.qhi_y, n.qhi_z};
@@ -311,11 +339,11 @@ HostCwbvh collapse_cwbvh(const BvhView& b) {
     out.tris.reserve(static_cast<size_t>(b.tri_count));
     out.nodes.resize(1);
     Collapser c{b, out};
-    std::vector<Item> root;
+    Items root;
     c.add_child(root, b.nodes[0], 0);
     c.add_child(root, b.nodes[0], 1);
     if (root.empty()) throw Error("collapse_cwbvh: the tree has no triangles");
-    c.fill(0, std::move(root), 1);
+    c.fill(0, root, 1);
     return out;
 }
 
