@@ -274,6 +274,11 @@ TEST(Traverse, CwbvhCollapseIsValid) {
                 const HostCwbvh w = collapse_cwbvh(b.view());
                 SCOPED_TRACE(m.name + " leaf " + std::to_string(leaf) + " " + to_string(bu));
                 EXPECT_NO_THROW(validate_cwbvh(w.view(), m.view()));
+                // Deterministic under threads (the GPU runs the same steps and must match it).
+                const HostCwbvh again = collapse_cwbvh(b.view());
+                ASSERT_EQ(again.nodes.size(), w.nodes.size());
+                EXPECT_EQ(0, std::memcmp(again.nodes.data(), w.nodes.data(), sizeof(CwbvhNode) * w.nodes.size()));
+                EXPECT_EQ(0, std::memcmp(again.tris.data(), w.tris.data(), sizeof(PackedTri) * w.tris.size()));
                 EXPECT_LE(w.depth, b.depth);
                 // Leaves of more than 3 triangles take several slots (and past 8, a node of their own).
                 if (m.triangle_count() > 1000 && leaf <= 4) EXPECT_LT(w.nodes.size(), b.nodes.size() / 2);

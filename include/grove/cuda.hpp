@@ -86,8 +86,9 @@ public:
 };
 
 // Collapses the tree to the compressed 8-wide layout of Ylitie et al. 2017 for the
-// ylitie_cwbvh kernel. The collapse runs on the host (download, collapse_cwbvh, upload).
-void attach_cwbvh(DeviceBvh& bvh);
+// ylitie_cwbvh kernels, on the device: the same steps as the CPU's collapse_cwbvh, so the two
+// trees are equal node for node. Synchronises the stream once per wide level.
+void attach_cwbvh(DeviceBvh& bvh, cudaStream_t stream = nullptr);
 // Whether a kernel traverses the 8-wide tree (and so needs attach_cwbvh first).
 bool kernel_needs_cwbvh(const std::string& kernel);
 

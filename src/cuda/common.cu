@@ -3,7 +3,6 @@
 #include <cstdlib>
 #include <string>
 
-#include "grove/cpu.hpp"
 #include "grove/error.hpp"
 #include "src/cuda/common.cuh"
 
@@ -142,13 +141,6 @@ void upload_wide(DeviceBvh& d, const HostCwbvh& w) {
     d.wide_depth = w.depth;
 }
 }  // namespace
-
-void attach_cwbvh(DeviceBvh& bvh) {
-    if (bvh.node_count <= 0) throw Error("attach_cwbvh: the tree has no nodes");
-    bvh.wide_node_count = 0;
-    const HostBvh h = bvh.download();
-    upload_wide(bvh, collapse_cwbvh(h.view()));
-}
 
 void DeviceBvh::upload(const HostBvh& h) {
     nodes.reserve(sizeof(BvhNode) * h.nodes.size());
