@@ -18,6 +18,7 @@ void grow_keep(DeviceBuffer& b, size_t bytes, size_t keep, cudaStream_t stream) 
     if (b.size() >= bytes) return;
     DeviceBuffer bigger(std::max(bytes, b.size() + b.size() / 2));
     if (keep) GROVE_CUDA_CHECK(cudaMemcpyAsync(bigger.data(), b.data(), keep, cudaMemcpyDeviceToDevice, stream));
+    GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));  // the copy reads b, which is freed next
     b = std::move(bigger);
 }
 
