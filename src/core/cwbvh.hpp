@@ -23,7 +23,11 @@ GROVE_HD uint32_t cw_popc(uint32_t x) {
 #if GROVE_ON_DEVICE
     return static_cast<uint32_t>(__popc(x));
 #else
-    return static_cast<uint32_t>(__builtin_popcount(x));
+    // A bit count without POPCNT (the host build targets baseline x86-64, where
+    // __builtin_popcount is a library call).
+    x = x - ((x >> 1) & 0x55555555u);
+    x = (x & 0x33333333u) + ((x >> 2) & 0x33333333u);
+    return (((x + (x >> 4)) & 0x0F0F0F0Fu) * 0x01010101u) >> 24;
 #endif
 }
 // 2^(e - 127) for a biased exponent e in 1..254.
@@ -139,11 +143,94 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
     return hits;
 }
 
+#if GROVE_HOST_SSE
+// The host's form of cwbvh_intersect_children: four children per SSE register (bytes widened
+// to floats exactly), the same planes and widening as the scalar test, unfused products and
+// sums, which the widening covers. Hits may differ from the scalar test's only for boxes
+// within the widening, and those are conservative either way.
+inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv,
+                                             float tmin, float tmax) {
+    const uint32_t e = n.w[3];
+    const CwbvhAxis ax = cwbvh_axis(cw_as_float(n.w[0]), e & 0xFFu, pre.org.x, pre.inv_dir.x);
+    const CwbvhAxis ay = cwbvh_axis(cw_as_float(n.w[1]), (e >> 8) & 0xFFu, pre.org.y, pre.inv_dir.y);
+    const CwbvhAxis az = cwbvh_axis(cw_as_float(n.w[2]), (e >> 16) & 0xFFu, pre.org.z, pre.inv_dir.z);
+    const bool nx = pre.inv_dir.x < 0.0f, ny = pre.inv_dir.y < 0.0f, nz = pre.inv_dir.z < 0.0f;
+    const uint32_t oct_inv4 = oct_inv * 0x01010101u;
+    const __m128i zero = _mm_setzero_si128();
+    // The planes as 2^23 + 256 q (cw_byte_float's value), four per register.
+    auto planes = [&](uint32_t word) {
+        const __m128i b8 = _mm_cvtsi32_si128(static_cast<int>(word));
+        const __m128i b32 = _mm_unpacklo_epi16(_mm_unpacklo_epi8(b8, zero), zero);
+        return _mm_castsi128_ps(_mm_or_si128(_mm_slli_epi32(b32, 8), _mm_set1_epi32(0x4B000000)));
+    };
+    const __m128 sx = _mm_set1_ps(ax.step), sy = _mm_set1_ps(ay.step), sz = _mm_set1_ps(az.step);
+    const __m128 lox = _mm_set1_ps(ax.lo), loy = _mm_set1_ps(ay.lo), loz = _mm_set1_ps(az.lo);
+    const __m128 hix = _mm_set1_ps(ax.hi), hiy = _mm_set1_ps(ay.hi), hiz = _mm_set1_ps(az.hi);
+    const __m128 vmin = _mm_set1_ps(tmin), vmax = _mm_set1_ps(tmax);
+    uint32_t hits = 0;
+    for (int half = 0; half < 2; ++half) {
+        const uint32_t meta4 = n.w[6 + half];
+        const uint32_t lx = n.w[8 + half], hx = n.w[14 + half];
+        const uint32_t ly = n.w[10 + half], hy = n.w[16 + half];
+        const uint32_t lz = n.w[12 + half], hz = n.w[18 + half];
+        const __m128 tnx = _mm_add_ps(_mm_mul_ps(planes(nx ? hx : lx), sx), lox);
+        const __m128 tfx = _mm_add_ps(_mm_mul_ps(planes(nx ? lx : hx), sx), hix);
+        const __m128 tny = _mm_add_ps(_mm_mul_ps(planes(ny ? hy : ly), sy), loy);
+        const __m128 tfy = _mm_add_ps(_mm_mul_ps(planes(ny ? ly : hy), sy), hiy);
+        const __m128 tnz = _mm_add_ps(_mm_mul_ps(planes(nz ? hz : lz), sz), loz);
+        const __m128 tfz = _mm_add_ps(_mm_mul_ps(planes(nz ? lz : hz), sz), hiz);
+        const __m128 tn = _mm_max_ps(_mm_max_ps(tnx, tny), _mm_max_ps(tnz, vmin));
+        const __m128 tf = _mm_min_ps(_mm_min_ps(tfx, tfy), _mm_min_ps(tfz, vmax));
+        int mask = _mm_movemask_ps(_mm_cmple_ps(tn, tf));
+        if (!mask) continue;
+        const uint32_t is_inner4 = (meta4 & (meta4 << 1)) & 0x10101010u;
+        const uint32_t inner_mask4 = (is_inner4 >> 4) * 0xFFu;
+        const uint32_t bit_index4 = (meta4 ^ (oct_inv4 & inner_mask4)) & 0x1F1F1F1Fu;
+        const uint32_t child_bits4 = (meta4 >> 5) & 0x07070707u;
+        while (mask) {
+            const int k = __builtin_ctz(static_cast<unsigned>(mask));
+            mask &= mask - 1;
+            hits |= ((child_bits4 >> (8 * k)) & 0xFFu) << ((bit_index4 >> (8 * k)) & 0xFFu);
+        }
+    }
+    return hits;
+}
+#endif
+
 // The octant bits, inverted: bit 2 set for dir.x >= 0 (y: bit 1, z: bit 0). Children are
 // visited in decreasing slot ^ oct_inv, i.e. slot (7 ^ oct_inv) first.
 GROVE_HD uint32_t cwbvh_oct_inv(const Ray& r) {
     return (r.dir.x < 0.0f ? 0u : 4u) | (r.dir.y < 0.0f ? 0u : 2u) | (r.dir.z < 0.0f ? 0u : 1u);
 }
+
+// The triangles of a node's hit bits (any order: the tie rule makes the result independent
+// of it). Returns true when any_hit found one.
+template <bool AnyHit, class TriLoader>
+GROVE_HD bool intersect_tri_bits(uint32_t base, uint32_t bits, const TriLoader& load_tri, const Ray& ray,
+                                 const RayTriPre& pre, Hit& hit) {
+    while (bits) {
+        const int b = cw_msb(bits);
+        bits &= ~(1u << b);
+        if (intersect_tri(static_cast<int32_t>(base) + b, load_tri, ray, pre, hit) && AnyHit) return true;
+    }
+    return false;
+}
+#if GROVE_HOST_SSE
+// Host memory: contiguous runs of bits through the four-triangles-a-register leaf test.
+template <bool AnyHit>
+inline bool intersect_tri_bits(uint32_t base, uint32_t bits, const DirectTriLoader& lt, const Ray& ray,
+                               const RayTriPre& pre, Hit& hit) {
+    while (bits) {
+        const int lo = __builtin_ctz(bits);
+        const uint32_t run = bits >> lo;
+        const int len = __builtin_ctz(~run);  // run < 2^24, so ~run has a zero bit
+        bits &= ~(((len == 32 ? 0u : (1u << len)) - 1u) << lo);
+        const int32_t first = static_cast<int32_t>(base) + lo;
+        if (intersect_range_sse<AnyHit>(first, first + len, lt, ray, pre, hit) && AnyHit) return true;
+    }
+    return false;
+}
+#endif
 
 // Closest hit (or any hit) through the wide tree; the stack holds at most depth - 1 groups.
 template <bool AnyHit, class NodeLoader, class TriLoader>
@@ -169,17 +256,17 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
             const uint32_t slot = static_cast<uint32_t>(bit - 24) ^ oct_inv;
             const uint32_t index = node_base + cw_popc(imask & ((1u << slot) - 1u));
             const CwbvhWords n = load_node(static_cast<int32_t>(index));
+#if GROVE_HOST_SSE
+            const uint32_t h = cwbvh_intersect_children_sse(n, bpre, oct_inv, ray.tmin, hit.t);
+#else
             const uint32_t h = cwbvh_intersect_children(n, bpre, oct_inv, ray.tmin, hit.t);
+#endif
             node_base = n.w[4];
             node_bits = (h & 0xFF000000u) | (n.w[3] >> 24);
             tri_base = n.w[5];
             tri_bits = h & 0x00FFFFFFu;
         }
-        while (tri_bits) {
-            const int b = cw_msb(tri_bits);
-            tri_bits &= ~(1u << b);
-            if (intersect_tri(static_cast<int32_t>(tri_base) + b, load_tri, ray, tpre, hit) && AnyHit) return hit;
-        }
+        if (intersect_tri_bits<AnyHit>(tri_base, tri_bits, load_tri, ray, tpre, hit) && AnyHit) return hit;
         if (node_bits <= 0x00FFFFFFu) {
             if (sp == 0) break;
             --sp;

@@ -70,9 +70,8 @@ GROVE_HD bool intersect_leaf(int32_t ref, const TriLoader& load_tri, const Ray& 
 // fallback), and every lane's acceptance against the hit found so far, go through the
 // scalar rules in triangle order, so ties and any-hit exits are those of the generic loop.
 template <bool AnyHit>
-inline bool intersect_leaf(int32_t ref, const DirectTriLoader& lt, const Ray& ray, const RayTriPre& p, Hit& hit) {
-    const int32_t first = leaf_first(ref);
-    const int32_t end = first + leaf_count(ref);
+inline bool intersect_range_sse(int32_t first, int32_t end, const DirectTriLoader& lt, const Ray& ray,
+                                const RayTriPre& p, Hit& hit) {
     const __m128 ox = _mm_set1_ps(ray.org.x), oy = _mm_set1_ps(ray.org.y), oz = _mm_set1_ps(ray.org.z);
     const __m128 sx = _mm_set1_ps(p.sx), sy = _mm_set1_ps(p.sy), sz = _mm_set1_ps(p.sz);
     const __m128 zero = _mm_setzero_ps();
@@ -136,6 +135,11 @@ inline bool intersect_leaf(int32_t ref, const DirectTriLoader& lt, const Ray& ra
         }
     }
     return false;
+}
+
+template <bool AnyHit>
+inline bool intersect_leaf(int32_t ref, const DirectTriLoader& lt, const Ray& ray, const RayTriPre& p, Hit& hit) {
+    return intersect_range_sse<AnyHit>(leaf_first(ref), leaf_first(ref) + leaf_count(ref), lt, ray, p, hit);
 }
 #endif
 
