@@ -92,6 +92,19 @@ GROVE_HD CwbvhAxis cwbvh_axis(float p, uint32_t e, float org, float inv) {
     return {step * 0.00390625f, base - err, base + err};
 }
 
+// A node's planes for one ray: per axis the step and widened base, and whether hi is near.
+struct CwbvhFrame {
+    CwbvhAxis x, y, z;
+    bool nx, ny, nz;
+};
+GROVE_HD CwbvhFrame cwbvh_frame(const CwbvhWords& n, const RayBoxPre& pre) {
+    const uint32_t e = n.w[3];
+    return {cwbvh_axis(cw_as_float(n.w[0]), e & 0xFFu, pre.org.x, pre.inv_dir.x),
+            cwbvh_axis(cw_as_float(n.w[1]), (e >> 8) & 0xFFu, pre.org.y, pre.inv_dir.y),
+            cwbvh_axis(cw_as_float(n.w[2]), (e >> 16) & 0xFFu, pre.org.z, pre.inv_dir.z),
+            pre.inv_dir.x < 0.0f, pre.inv_dir.y < 0.0f, pre.inv_dir.z < 0.0f};
+}
+
 // Tests the node's eight child boxes against [tmin, tmax]. Returns the hit mask: inner
 // children at bit 24 + (slot ^ oct_inv), leaf triangles at their offsets in bits 0-23.
 // Per node, the near and far planes are picked per axis for four children at once (a
@@ -99,11 +112,9 @@ GROVE_HD CwbvhAxis cwbvh_axis(float p, uint32_t e, float org, float inv) {
 // (Ylitie et al.'s SWAR form).
 GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv, float tmin,
                                            float tmax) {
-    const uint32_t e = n.w[3];
-    const CwbvhAxis ax = cwbvh_axis(cw_as_float(n.w[0]), e & 0xFFu, pre.org.x, pre.inv_dir.x);
-    const CwbvhAxis ay = cwbvh_axis(cw_as_float(n.w[1]), (e >> 8) & 0xFFu, pre.org.y, pre.inv_dir.y);
-    const CwbvhAxis az = cwbvh_axis(cw_as_float(n.w[2]), (e >> 16) & 0xFFu, pre.org.z, pre.inv_dir.z);
-    const bool nx = pre.inv_dir.x < 0.0f, ny = pre.inv_dir.y < 0.0f, nz = pre.inv_dir.z < 0.0f;
+    const CwbvhFrame f = cwbvh_frame(n, pre);
+    const CwbvhAxis &ax = f.x, &ay = f.y, &az = f.z;
+    const bool nx = f.nx, ny = f.ny, nz = f.nz;
     const uint32_t oct_inv4 = oct_inv * 0x01010101u;
     uint32_t hits = 0;
 #if GROVE_ON_DEVICE
@@ -150,11 +161,9 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
 // within the widening, and those are conservative either way.
 inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv,
                                              float tmin, float tmax) {
-    const uint32_t e = n.w[3];
-    const CwbvhAxis ax = cwbvh_axis(cw_as_float(n.w[0]), e & 0xFFu, pre.org.x, pre.inv_dir.x);
-    const CwbvhAxis ay = cwbvh_axis(cw_as_float(n.w[1]), (e >> 8) & 0xFFu, pre.org.y, pre.inv_dir.y);
-    const CwbvhAxis az = cwbvh_axis(cw_as_float(n.w[2]), (e >> 16) & 0xFFu, pre.org.z, pre.inv_dir.z);
-    const bool nx = pre.inv_dir.x < 0.0f, ny = pre.inv_dir.y < 0.0f, nz = pre.inv_dir.z < 0.0f;
+    const CwbvhFrame f = cwbvh_frame(n, pre);
+    const CwbvhAxis &ax = f.x, &ay = f.y, &az = f.z;
+    const bool nx = f.nx, ny = f.ny, nz = f.nz;
     const uint32_t oct_inv4 = oct_inv * 0x01010101u;
     const __m128i zero = _mm_setzero_si128();
     // The planes as 2^23 + 256 q (cw_byte_float's value), four per register.

@@ -21,30 +21,6 @@
 
 namespace grove {
 
-// Double arithmetic that the device compiler may not fuse (the host compiles with
-// -ffp-contract=off).
-GROVE_HD double dmul_rn(double a, double b) {
-#if GROVE_ON_DEVICE
-    return __dmul_rn(a, b);
-#else
-    return a * b;
-#endif
-}
-GROVE_HD double dadd_rn(double a, double b) {
-#if GROVE_ON_DEVICE
-    return __dadd_rn(a, b);
-#else
-    return a + b;
-#endif
-}
-GROVE_HD double dsub_rn(double a, double b) {
-#if GROVE_ON_DEVICE
-    return __dsub_rn(a, b);
-#else
-    return a - b;
-#endif
-}
-
 // A wide node to fill: from binary inner node `ref` (>= 0; its two children are the first
 // items) or from a wrapped leaf (`ref` < 0, a leaf reference). `node` is its index.
 struct CwbvhTask {

@@ -46,6 +46,29 @@ GROVE_HD float sqrt_rn(float a) {
 #endif
 }
 
+// The same in double precision (the CWBVH collapse's plans).
+GROVE_HD double dmul_rn(double a, double b) {
+#if GROVE_ON_DEVICE
+    return __dmul_rn(a, b);
+#else
+    return a * b;
+#endif
+}
+GROVE_HD double dadd_rn(double a, double b) {
+#if GROVE_ON_DEVICE
+    return __dadd_rn(a, b);
+#else
+    return a + b;
+#endif
+}
+GROVE_HD double dsub_rn(double a, double b) {
+#if GROVE_ON_DEVICE
+    return __dsub_rn(a, b);
+#else
+    return a - b;
+#endif
+}
+
 // fminf/fmaxf on the device (one instruction); on the host a compare, which compiles to
 // minss/maxss where libm's fminf would be a call.
 GROVE_HD float min_f(float a, float b) {
