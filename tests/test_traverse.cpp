@@ -345,18 +345,27 @@ TEST(Traverse, CwbvhBoxTestIsConservative) {
             ray.tmin = 0;
             ray.tmax = INFINITY;
             const RayBoxPre pre = make_ray_box_pre(ray);
-            const uint32_t got = cwbvh_intersect_children(DirectCwbvhLoader{w.nodes.data()}(0), pre, cwbvh_oct_inv(ray),
-                                                          ray.tmin, ray.tmax);
+            const CwbvhWords words = DirectCwbvhLoader{w.nodes.data()}(0);
+            CwbvhLeaves leaves, leaves_sse;
+            cwbvh_intersect_children(words, pre, cwbvh_oct_inv(ray), ray.tmin, ray.tmax, leaves);
+#if GROVE_HOST_SSE
+            cwbvh_intersect_children_sse(words, pre, cwbvh_oct_inv(ray), ray.tmin, ray.tmax, leaves_sse);
+#else
+            leaves_sse = leaves;
+#endif
             for (int s = 0; s < 8; ++s) {
                 if (n.meta[s] == 0) continue;
                 const PackedTri& c = w.tris[n.tri_base + (n.meta[s] & 0x1F)];
                 const Aabb box = merge(merge(merge(empty_box(), c.v0), c.v1), c.v2);
                 float tn;
                 const bool exact = ray_box(pre, box, ray.tmin, ray.tmax, tn);
-                const bool reported = (got >> (n.meta[s] & 0x1F)) & 1;
+                const bool reported = (leaves.mask >> s) & 1, reported_sse = (leaves_sse.mask >> s) & 1;
                 if (exact) {
                     ++true_hits;
                     ASSERT_TRUE(reported) << "iteration " << it << " ray " << r << " slot " << s;
+                    ASSERT_TRUE(reported_sse) << "SSE: iteration " << it << " ray " << r << " slot " << s;
+                    // The entry distance, used to order and cull leaves, is never past the true one.
+                    ASSERT_LE(leaves.t[s], tn * box_far_scale + 1e-30f) << "iteration " << it << " slot " << s;
                 } else {
                     extra += reported;
                 }

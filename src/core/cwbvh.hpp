@@ -110,13 +110,21 @@ GROVE_HD CwbvhFrame cwbvh_frame(const CwbvhWords& n, const RayBoxPre& pre) {
 // Per node, the near and far planes are picked per axis for four children at once (a
 // negative inverse makes hi the near plane), and the meta bytes are decoded four at a time
 // (Ylitie et al.'s SWAR form).
+// The hit leaf slots of a node: their entry distances and which slots they are, so that the
+// traversal takes them nearest first and skips those beyond the hit found so far.
+struct CwbvhLeaves {
+    float t[8];
+    uint32_t mask;  // bit s: slot s is a leaf the ray hit
+};
+
 GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv, float tmin,
-                                           float tmax) {
+                                           float tmax, CwbvhLeaves& leaves) {
     const CwbvhFrame f = cwbvh_frame(n, pre);
     const CwbvhAxis &ax = f.x, &ay = f.y, &az = f.z;
     const bool nx = f.nx, ny = f.ny, nz = f.nz;
     const uint32_t oct_inv4 = oct_inv * 0x01010101u;
     uint32_t hits = 0;
+    leaves.mask = 0;
 #if GROVE_ON_DEVICE
 #pragma unroll
 #endif
@@ -144,10 +152,12 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
             const float tfz = cw_byte_float(far_z, k) * az.step + az.hi;
             const float tn = max_f(max_f(tnx, tny), max_f(tnz, tmin));
             const float tf = min_f(min_f(tfx, tfy), min_f(tfz, tmax));
+            leaves.t[4 * half + k] = tn;
             if (tn <= tf) {  // empty slots have no child bits
                 const uint32_t child_bits = (child_bits4 >> (8 * k)) & 0xFFu;
                 const uint32_t bit_index = (bit_index4 >> (8 * k)) & 0xFFu;
-                hits |= child_bits << bit_index;
+                if ((inner_mask4 >> (8 * k)) & 1u) hits |= child_bits << bit_index;
+                else if (child_bits) leaves.mask |= 1u << (4 * half + k);
             }
         }
     }
@@ -160,7 +170,7 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
 // sums, which the widening covers. Hits may differ from the scalar test's only for boxes
 // within the widening, and those are conservative either way.
 inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv,
-                                             float tmin, float tmax) {
+                                             float tmin, float tmax, CwbvhLeaves& leaves) {
     const CwbvhFrame f = cwbvh_frame(n, pre);
     const CwbvhAxis &ax = f.x, &ay = f.y, &az = f.z;
     const bool nx = f.nx, ny = f.ny, nz = f.nz;
@@ -177,6 +187,7 @@ inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPr
     const __m128 hix = _mm_set1_ps(ax.hi), hiy = _mm_set1_ps(ay.hi), hiz = _mm_set1_ps(az.hi);
     const __m128 vmin = _mm_set1_ps(tmin), vmax = _mm_set1_ps(tmax);
     uint32_t hits = 0;
+    leaves.mask = 0;
     for (int half = 0; half < 2; ++half) {
         const uint32_t meta4 = n.w[6 + half];
         const uint32_t lx = n.w[8 + half], hx = n.w[14 + half];
@@ -192,6 +203,7 @@ inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPr
         const __m128 tf = _mm_min_ps(_mm_min_ps(tfx, tfy), _mm_min_ps(tfz, vmax));
         int mask = _mm_movemask_ps(_mm_cmple_ps(tn, tf));
         if (!mask) continue;
+        _mm_storeu_ps(leaves.t + 4 * half, tn);
         const uint32_t is_inner4 = (meta4 & (meta4 << 1)) & 0x10101010u;
         const uint32_t inner_mask4 = (is_inner4 >> 4) * 0xFFu;
         const uint32_t bit_index4 = (meta4 ^ (oct_inv4 & inner_mask4)) & 0x1F1F1F1Fu;
@@ -199,7 +211,9 @@ inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPr
         while (mask) {
             const int k = __builtin_ctz(static_cast<unsigned>(mask));
             mask &= mask - 1;
-            hits |= ((child_bits4 >> (8 * k)) & 0xFFu) << ((bit_index4 >> (8 * k)) & 0xFFu);
+            const uint32_t child_bits = (child_bits4 >> (8 * k)) & 0xFFu;
+            if ((inner_mask4 >> (8 * k)) & 1u) hits |= child_bits << ((bit_index4 >> (8 * k)) & 0xFFu);
+            else if (child_bits) leaves.mask |= 1u << (4 * half + k);
         }
     }
     return hits;
@@ -253,7 +267,6 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
     // The root, as the one hit child of a virtual parent with imask 0.
     uint32_t node_base = 0, node_bits = 0x80000000u;
     for (;;) {
-        uint32_t tri_base = 0, tri_bits = 0;
         if (node_bits > 0x00FFFFFFu) {
             const int bit = cw_msb(node_bits);
             const uint32_t imask = node_bits & 0xFFu;
@@ -265,17 +278,32 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
             const uint32_t slot = static_cast<uint32_t>(bit - 24) ^ oct_inv;
             const uint32_t index = node_base + cw_popc(imask & ((1u << slot) - 1u));
             const CwbvhWords n = load_node(static_cast<int32_t>(index));
+            CwbvhLeaves leaves;
 #if GROVE_HOST_SSE
-            const uint32_t h = cwbvh_intersect_children_sse(n, bpre, oct_inv, ray.tmin, hit.t);
+            const uint32_t h = cwbvh_intersect_children_sse(n, bpre, oct_inv, ray.tmin, hit.t, leaves);
 #else
-            const uint32_t h = cwbvh_intersect_children(n, bpre, oct_inv, ray.tmin, hit.t);
+            const uint32_t h = cwbvh_intersect_children(n, bpre, oct_inv, ray.tmin, hit.t, leaves);
 #endif
             node_base = n.w[4];
             node_bits = (h & 0xFF000000u) | (n.w[3] >> 24);
-            tri_base = n.w[5];
-            tri_bits = h & 0x00FFFFFFu;
+            // Leaves nearest first (Ylitie et al. test a node's triangles in one group; ordering
+            // them lets a near hit cull the farther leaves of the same node).
+            while (leaves.mask) {
+                int s = -1;
+                float ts = 0.0f;
+#if GROVE_ON_DEVICE
+#pragma unroll
+#endif
+                for (int k = 0; k < 8; ++k)  // static indices: t stays in registers on the GPU
+                    if (((leaves.mask >> k) & 1u) && (s < 0 || leaves.t[k] < ts)) s = k, ts = leaves.t[k];
+                leaves.mask &= ~(1u << s);
+                if (!AnyHit && ts > hit.t) break;  // the rest are farther still
+                const uint32_t meta = ((s < 4 ? n.w[6] : n.w[7]) >> (8 * (s & 3))) & 0xFFu;  // no runtime index into n
+                if (intersect_tri_bits<AnyHit>(n.w[5], (meta >> 5) << (meta & 0x1Fu), load_tri, ray, tpre, hit) &&
+                    AnyHit)
+                    return hit;
+            }
         }
-        if (intersect_tri_bits<AnyHit>(tri_base, tri_bits, load_tri, ray, tpre, hit) && AnyHit) return hit;
         if (node_bits <= 0x00FFFFFFu) {
             if (sp == 0) break;
             --sp;
