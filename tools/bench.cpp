@@ -117,6 +117,12 @@ public:
         return {st.stages_ms, st.total_ms, st.bvh};
     }
     std::vector<std::string> kernels() const override { return kernel_names(Device::cpu); }
+    nlohmann::ordered_json launch_meta(const std::string& kernel) const override {
+        nlohmann::ordered_json j = nlohmann::ordered_json::object();
+        if (parse_cpu_kernel(kernel) == CpuKernel::ylitie_cwbvh && !bvh_.wide.nodes.empty())
+            j["cwbvh"] = {{"nodes", bvh_.wide.nodes.size()}, {"depth", bvh_.wide.depth}, {"collapse_wall_ms", collapse_ms_}};
+        return j;
+    }
     void prepare_rays(const Scene& s, const CameraFrame& cam, RayType type, uint32_t view_index, int samples) override {
         primary_ = generate_primary_rays(cam);
         std::vector<Hit> hits(primary_.size());
@@ -142,7 +148,11 @@ public:
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
         const CpuKernel k = parse_cpu_kernel(kernel);
         if (k == CpuKernel::stack_bvh4 && bvh4_.nodes.empty()) bvh4_ = collapse_bvh4(bvh_.view());  // untimed
-        if (k == CpuKernel::ylitie_cwbvh && bvh_.wide.nodes.empty()) attach_cwbvh(bvh_);        // untimed
+        if (k == CpuKernel::ylitie_cwbvh && bvh_.wide.nodes.empty()) {  // untimed
+            const auto c0 = std::chrono::steady_clock::now();
+            attach_cwbvh(bvh_);
+            collapse_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - c0).count();
+        }
         const auto t0 = std::chrono::steady_clock::now();
         if (k == CpuKernel::stack_bvh4)
             trace_cpu_bvh4(bvh4_, bvh_.tris.data(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit);
@@ -161,6 +171,7 @@ private:
     MeshView mesh_;
     HostBvh bvh_;
     HostBvh4 bvh4_;
+    double collapse_ms_ = 0;
     std::vector<Ray> primary_, rays_, base_;  // base_: the generated order, once sorted
     std::vector<int32_t> order_;
     std::vector<Hit> hits_;

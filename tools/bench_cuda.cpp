@@ -105,9 +105,10 @@ public:
     double trace_ms(const std::string& kernel, bool any_hit, bool fresh) override {
         if (cuda::kernel_needs_cwbvh(kernel) && !bvh_.has_cwbvh()) {  // once per tree, untimed
             const auto t0 = std::chrono::steady_clock::now();
-            cuda::attach_cwbvh(bvh_);
-            fmt::print(stderr, "  8-wide collapse (host): {} nodes, depth {}, {:.1f} ms\n", bvh_.wide_node_count,
-                       bvh_.wide_depth, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+            cuda::attach_cwbvh(bvh_, stream_);
+            collapse_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+            fmt::print(stderr, "  8-wide collapse (device): {} nodes, depth {}, {:.1f} ms\n", bvh_.wide_node_count,
+                       bvh_.wide_depth, collapse_ms_);
         }
         if (fresh) GROVE_CUDA_CHECK(cudaMemsetAsync(flush_.data(), fresh_byte_++, flush_.size(), stream_));
         GROVE_CUDA_CHECK(cudaEventRecord(e0_, stream_));
@@ -131,8 +132,12 @@ public:
         GROVE_CUDA_CHECK(cudaStreamSynchronize(stream_));
         return h;
     }
-    nlohmann::ordered_json launch_meta(const std::string&) const override {
-        return {{"kernel", last_launch_.kernel}, {"block_size", last_launch_.block_size}, {"grid_size", last_launch_.grid_size}};
+    nlohmann::ordered_json launch_meta(const std::string& kernel) const override {
+        nlohmann::ordered_json j = {{"kernel", last_launch_.kernel}, {"block_size", last_launch_.block_size},
+                                    {"grid_size", last_launch_.grid_size}};
+        if (cuda::kernel_needs_cwbvh(kernel) && bvh_.has_cwbvh())  // the 8-wide tree (its collapse is not timed)
+            j["cwbvh"] = {{"nodes", bvh_.wide_node_count}, {"depth", bvh_.wide_depth}, {"collapse_wall_ms", collapse_ms_}};
+        return j;
     }
 
 private:
@@ -144,6 +149,7 @@ private:
     std::unique_ptr<cuda::DeviceMesh> mesh_;
     cuda::BuildWorkspace ws_;
     cuda::DeviceBvh bvh_;
+    double collapse_ms_ = 0;
     cuda::DeviceBuffer primary_, phits_, rays_, hits_, scratch_, flush_;
     cuda::DeviceBuffer base_, order_, sort_scratch_, unsorted_hits_;  // the ray sort's
     bool sorted_ = false;
