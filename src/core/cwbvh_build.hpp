@@ -5,11 +5,11 @@
 // arithmetic is exact or rounded the same way on host and device (no contraction, frexp for the
 // exponents), so the CPU and GPU trees are equal node for node.
 //
-// The plan is greedy where the paper's is an SAH-optimal dynamic program: from a binary node's
-// two children it opens the inner child of largest surface area while the children fit in
-// eight slots. A leaf takes one slot per three triangles (the meta field's unary count holds at
-// most three), a split leaf's slots each with the tight box of its triangles; a leaf too big to
-// fit becomes a wide node of its own. Slots are assigned per ray octant (the paper's section
+// Which binary subtrees fill a wide node's slots follows the paper's SAH-optimal dynamic
+// program (section 3.1), computed bottom-up first (cwbvh_cost_climb). A leaf takes one slot per
+// three triangles (the meta field's unary count holds at most three), a split leaf's slots each
+// with the tight box of its triangles; a leaf given fewer slots becomes a wide node of its own.
+// Slots are assigned per ray octant (the paper's section
 // 3.2), greedily: the child farthest back along an octant's diagonal takes that octant's slot,
 // so rays of that octant visit the children roughly front to back.
 #pragma once
@@ -17,6 +17,7 @@
 #include <cstdint>
 
 #include "grove/bvh.hpp"
+#include "src/core/lbvh.hpp"
 #include "src/core/math.hpp"
 
 namespace grove {
@@ -47,10 +48,6 @@ struct CwbvhPlan {
 GROVE_HD int cwbvh_item_slots(const CwbvhItem& it) {
     return it.node >= 0 || it.wrap ? 1 : (it.count + 2) / 3;
 }
-GROVE_HD int cwbvh_child_slots(const BvhNode& n, int k) {
-    const int32_t ref = n.child[k];
-    return is_leaf_ref(ref) ? (leaf_count(ref) + 2) / 3 : 1;
-}
 GROVE_HD double cwbvh_area(const Aabb& b) {
     const double dx = dsub_rn(b.hi.x, b.lo.x), dy = dsub_rn(b.hi.y, b.lo.y), dz = dsub_rn(b.hi.z, b.lo.z);
     return dadd_rn(dadd_rn(dmul_rn(dx, dy), dmul_rn(dy, dz)), dmul_rn(dz, dx));
@@ -80,21 +77,138 @@ struct CwbvhItems {
     }
 };
 
-GROVE_HD void cwbvh_add_child(CwbvhItems& items, const BvhNode& n, int k) {
+// ---- The SAH-optimal choice of Ylitie et al. (section 3.1), adapted to leaves of up to 15
+// triangles: cost[8 * n + i - 1] is the least SAH cost of binary node n's subtree when it may
+// take at most i slots of its wide parent; either one slot (n becomes a wide node of its own:
+// node cost times its area, plus the best split of its children over eight slots) or its
+// children's subtrees share the i slots. A leaf of c triangles takes ceil(c / 3) slots, or one
+// if wrapped in a wide node of its own.
+constexpr float cwbvh_node_cost = 1.0f;
+constexpr float cwbvh_tri_cost = 0.3f;
+constexpr float cwbvh_inf = 3.0e38f;
+
+// Costs of child k of binary node n for budgets 0..8 (index = budget).
+GROVE_HD void cwbvh_child_costs(const float* cost, const BvhNode& n, int k, float c[9]) {
     const int32_t ref = n.child[k];
     if (!is_leaf_ref(ref)) {
-        items.push({child_box(n, k), ref, 0, 0, 0});
-    } else if (leaf_count(ref) > 0) {  // the empty leaf of a one-leaf tree takes no slot
-        items.push({child_box(n, k), -1, leaf_first(ref), leaf_count(ref), 0});
+        c[0] = cwbvh_inf;
+        for (int i = 1; i <= 8; ++i) c[i] = cost[8 * ref + i - 1];
+        return;
+    }
+    const int32_t count = leaf_count(ref);
+    if (count == 0) {  // the empty leaf of a one-leaf tree
+        for (int i = 0; i <= 8; ++i) c[i] = 0.0f;
+        return;
+    }
+    const float a = static_cast<float>(cwbvh_area(child_box(n, k)));
+    const float leaf = mul_rn(mul_rn(a, static_cast<float>(count)), cwbvh_tri_cost);
+    const float wrapped = add_rn(mul_rn(a, cwbvh_node_cost), leaf);
+    const int need = (count + 2) / 3;
+    c[0] = cwbvh_inf;
+    for (int i = 1; i <= 8; ++i) c[i] = i >= need ? leaf : wrapped;
+}
+
+// The best split of budget j between the children (ca, cb): the cost, and the first k that
+// reaches it.
+GROVE_HD float cwbvh_split(const float ca[9], const float cb[9], int j, int& best_k) {
+    float best = cwbvh_inf;
+    best_k = -1;
+    for (int k = 0; k <= j; ++k) {
+        const float c = add_rn(ca[k], cb[j - k]);
+        if (c < best) {
+            best = c;
+            best_k = k;
+        }
+    }
+    return best;
+}
+
+// Node n's costs from its children's (which must be done).
+GROVE_HD void cwbvh_cost_node(const BvhView& b, float* cost, int32_t node) {
+    const BvhNode& n = b.nodes[node];
+    float ca[9], cb[9];
+    cwbvh_child_costs(cost, n, 0, ca);
+    cwbvh_child_costs(cost, n, 1, cb);
+    int k;
+    const Aabb box = {vmin(child_box(n, 0).lo, child_box(n, 1).lo), vmax(child_box(n, 0).hi, child_box(n, 1).hi)};
+    const float own = add_rn(mul_rn(static_cast<float>(cwbvh_area(box)), cwbvh_node_cost), cwbvh_split(ca, cb, 8, k));
+    float prev = own;
+    for (int i = 1; i <= 8; ++i) {
+        const float split = cwbvh_split(ca, cb, i, k);
+        float c = split < own ? split : own;
+        if (prev < c) c = prev;
+        cost[8 * node + i - 1] = c;
+        prev = c;
     }
 }
 
-GROVE_HD void cwbvh_plan(const BvhView& b, const CwbvhTask& t, CwbvhPlan& plan) {
+GROVE_HD int cwbvh_inner_children(const BvhNode& n) {
+    return (is_leaf_ref(n.child[0]) ? 0 : 1) + (is_leaf_ref(n.child[1]) ? 0 : 1);
+}
+
+// The costs bottom-up, run for every binary node: a node whose children are leaves starts a
+// climb, and a node is computed by the last of its inner children to arrive (atomic_visit's
+// acq_rel makes the other child's costs visible). The values do not depend on the order.
+GROVE_HD void cwbvh_cost_climb(const BvhView& b, float* cost, int32_t* arrivals, int32_t start) {
+    if (cwbvh_inner_children(b.nodes[start]) != 0) return;
+    int32_t node = start;
+    for (;;) {
+        cwbvh_cost_node(b, cost, node);
+        const int32_t p = parent_index(b.nodes[node].parent);
+        if (p < 0) return;
+        if (atomic_visit(&arrivals[p]) + 1 < cwbvh_inner_children(b.nodes[p])) return;
+        node = p;
+    }
+}
+
+// The items of a wide node whose slots the children of binary node `node` share (budget 8),
+// following the costs: a child with budget j splits further if that beats one slot.
+GROVE_HD void cwbvh_expand(const BvhView& b, const float* cost, int32_t node, CwbvhItems& items) {
+    struct Entry {
+        int32_t node;
+        int budget;
+    };
+    Entry todo[16];
+    int sp = 0;
+    todo[sp++] = {node, 8};
+    while (sp > 0) {
+        const Entry e = todo[--sp];
+        const BvhNode& n = b.nodes[e.node];
+        float ca[9], cb[9];
+        cwbvh_child_costs(cost, n, 0, ca);
+        cwbvh_child_costs(cost, n, 1, cb);
+        int k;
+        cwbvh_split(ca, cb, e.budget, k);
+        const int budgets[2] = {k, e.budget - k};
+        for (int c = 1; c >= 0; --c) {  // child 0 ends up first in items
+            const int32_t ref = n.child[c];
+            const int j = budgets[c];
+            if (is_leaf_ref(ref)) {
+                if (leaf_count(ref) == 0) continue;
+                CwbvhItem it{child_box(n, c), -1, leaf_first(ref), leaf_count(ref), 0};
+                it.wrap = j < (it.count + 2) / 3 ? 1 : 0;
+                items.push(it);
+                continue;
+            }
+            // One slot (a wide node of its own) unless sharing j slots is cheaper.
+            float ga[9], gb[9];
+            cwbvh_child_costs(cost, b.nodes[ref], 0, ga);
+            cwbvh_child_costs(cost, b.nodes[ref], 1, gb);
+            int kk;
+            const Aabb rb = child_box(n, c);
+            const float own = add_rn(mul_rn(static_cast<float>(cwbvh_area(rb)), cwbvh_node_cost), cwbvh_split(ga, gb, 8, kk));
+            const float split = j >= 2 ? cwbvh_split(ga, gb, j, kk) : cwbvh_inf;
+            if (split < own && sp < 16) todo[sp++] = {ref, j};
+            else items.push({rb, ref, 0, 0, 0});
+        }
+    }
+}
+
+// The plan of the wide node of task t, from the costs of cwbvh_cost_climb.
+GROVE_HD void cwbvh_plan(const BvhView& b, const CwbvhTask& t, CwbvhPlan& plan, const float* cost) {
     CwbvhItems items;
     if (t.ref >= 0) {
-        const BvhNode& n = b.nodes[t.ref];
-        cwbvh_add_child(items, n, 0);
-        cwbvh_add_child(items, n, 1);
+        cwbvh_expand(b, cost, t.ref, items);
     } else {
         const int32_t first = leaf_first(t.ref), count = leaf_count(t.ref);
         items.push({cwbvh_tris_box(b, first, count), -1, first, count, 0});
@@ -105,27 +219,6 @@ GROVE_HD void cwbvh_plan(const BvhView& b, const CwbvhTask& t, CwbvhPlan& plan) 
         for (int k = 1; k < items.n; ++k)
             if (cwbvh_item_slots(items.v[k]) > cwbvh_item_slots(items.v[big])) big = k;
         items.v[big].wrap = 1;
-    }
-    // Open the largest inner children while their children fit.
-    for (;;) {
-        const int total = items.slots();
-        int best = -1;
-        double best_area = -1;
-        for (int k = 0; k < items.n; ++k) {
-            if (items.v[k].node < 0) continue;
-            const BvhNode& n = b.nodes[items.v[k].node];
-            if (total - 1 + cwbvh_child_slots(n, 0) + cwbvh_child_slots(n, 1) > 8) continue;
-            const double a = cwbvh_area(items.v[k].box);
-            if (a > best_area) {
-                best = k;
-                best_area = a;
-            }
-        }
-        if (best < 0) break;
-        const BvhNode& n = b.nodes[items.v[best].node];
-        items.erase_at(best);
-        cwbvh_add_child(items, n, 0);
-        cwbvh_add_child(items, n, 1);
     }
     // One entry per slot: leaves of more than three triangles split into runs of three.
     CwbvhItem slots[8];
@@ -150,14 +243,14 @@ GROVE_HD void cwbvh_plan(const BvhView& b, const CwbvhTask& t, CwbvhPlan& plan) 
     const double cx = dmul_rn(0.5, dadd_rn(box.lo.x, box.hi.x));
     const double cy = dmul_rn(0.5, dadd_rn(box.lo.y, box.hi.y));
     const double cz = dmul_rn(0.5, dadd_rn(box.lo.z, box.hi.z));
-    double cost[8][8];
+    double slot_cost[8][8];
     for (int i = 0; i < count; ++i) {
         const Aabb& bx = slots[i].box;
         const double dx = dsub_rn(dmul_rn(0.5, dadd_rn(bx.lo.x, bx.hi.x)), cx);
         const double dy = dsub_rn(dmul_rn(0.5, dadd_rn(bx.lo.y, bx.hi.y)), cy);
         const double dz = dsub_rn(dmul_rn(0.5, dadd_rn(bx.lo.z, bx.hi.z)), cz);
         for (int s = 0; s < 8; ++s)
-            cost[i][s] = dadd_rn(dadd_rn((s & 4) ? -dx : dx, (s & 2) ? -dy : dy), (s & 1) ? -dz : dz);
+            slot_cost[i][s] = dadd_rn(dadd_rn((s & 4) ? -dx : dx, (s & 2) ? -dy : dy), (s & 1) ? -dz : dz);
     }
     int slot_of[8], child_in[8];
     for (int k = 0; k < 8; ++k) slot_of[k] = child_in[k] = -1;
@@ -166,7 +259,7 @@ GROVE_HD void cwbvh_plan(const BvhView& b, const CwbvhTask& t, CwbvhPlan& plan) 
         for (int i = 0; i < count; ++i) {
             if (slot_of[i] >= 0) continue;
             for (int s = 0; s < 8; ++s)
-                if (child_in[s] < 0 && (bi < 0 || cost[i][s] < cost[bi][bs])) bi = i, bs = s;
+                if (child_in[s] < 0 && (bi < 0 || slot_cost[i][s] < slot_cost[bi][bs])) bi = i, bs = s;
         }
         slot_of[bi] = bs;
         child_in[bs] = bi;

@@ -104,7 +104,14 @@ HostCwbvh collapse_cwbvh(const BvhView& b) {
     out.tris.resize(static_cast<size_t>(b.tri_count));
     out.nodes.reserve(static_cast<size_t>(b.node_count) / 3 + 1);
     out.nodes.resize(1);
-    // Level by level: plan and count, scan, then plan again and write (the GPU's steps).
+    // The SAH costs bottom-up, then level by level: plan and count, scan, then plan again and
+    // write (the GPU's steps).
+    std::vector<float> cost(8 * static_cast<size_t>(b.node_count));
+    std::vector<int32_t> arrivals(static_cast<size_t>(b.node_count), 0);
+    cpu::for_each_index(b.node_count, [&](int64_t i) {
+        cwbvh_cost_climb(b, cost.data(), arrivals.data(), static_cast<int32_t>(i));
+    }, 1024);
+    const float* cp = cost.data();
     std::vector<CwbvhTask> cur{{0, 0}}, next;
     std::vector<uint64_t> counts, offsets;
     uint64_t tri_cursor = 0;
@@ -116,7 +123,7 @@ HostCwbvh collapse_cwbvh(const BvhView& b) {
         offsets.resize(m);
         cpu::for_each_index(m, [&](int64_t i) {
             CwbvhPlan p;
-            cwbvh_plan(b, cur[i], p);
+            cwbvh_plan(b, cur[i], p, cp);
             counts[i] = (uint64_t(p.inner) << 32) | p.tris;
         }, 64);
         std::exclusive_scan(counts.begin(), counts.end(), offsets.begin(), uint64_t(0));
@@ -128,7 +135,7 @@ HostCwbvh collapse_cwbvh(const BvhView& b) {
         next.resize(inner);
         cpu::for_each_index(m, [&](int64_t i) {
             CwbvhPlan p;
-            cwbvh_plan(b, cur[i], p);
+            cwbvh_plan(b, cur[i], p, cp);
             const uint32_t io = static_cast<uint32_t>(offsets[i] >> 32), to = static_cast<uint32_t>(offsets[i]);
             if (!cwbvh_write(b, cur[i], p, child_start + io, static_cast<uint32_t>(tri_cursor) + to, out.nodes.data(),
                              out.tris.data(), next.data() + io))

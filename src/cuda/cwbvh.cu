@@ -1,6 +1,7 @@
-// The 8-wide collapse on the device: the level-by-level steps of src/core/cwbvh_build.hpp (plan
-// and count, CUB scan, plan again and write), the same the CPU runs, so the trees are equal node
-// for node. One synchronisation per level reads the level's totals.
+// The 8-wide collapse on the device: the steps of src/core/cwbvh_build.hpp (the SAH costs
+// bottom-up; then level by level plan and count, CUB scan, plan again and write), the same the
+// CPU runs, so the trees are equal node for node. One synchronisation per level reads the
+// level's totals.
 #include <cub/device/device_scan.cuh>
 
 #include <algorithm>
@@ -37,6 +38,15 @@ void attach_cwbvh(DeviceBvh& bvh, cudaStream_t stream) {
     GROVE_CUDA_CHECK(cudaMemcpyAsync(cur.data(), &root, sizeof root, cudaMemcpyHostToDevice, stream));
     GROVE_CUDA_CHECK(cudaMemsetAsync(flag.data(), 0, sizeof(int), stream));
     int* failed = flag.as<int>();
+    // The SAH costs bottom-up (cwbvh_cost_climb), read by every plan below.
+    DeviceBuffer cost_buf(sizeof(float) * 8 * static_cast<size_t>(bvh.node_count)),
+        arrivals_buf(sizeof(int32_t) * static_cast<size_t>(bvh.node_count));
+    GROVE_CUDA_CHECK(cudaMemsetAsync(arrivals_buf.data(), 0, arrivals_buf.size(), stream));
+    float* cost = cost_buf.as<float>();
+    int32_t* arrivals = arrivals_buf.as<int32_t>();
+    for_each_index(
+        bvh.node_count, [=] __device__(int64_t i) { cwbvh_cost_climb(b, cost, arrivals, static_cast<int32_t>(i)); },
+        stream, 0, 256);
     uint64_t m = 1, node_total = 1, tri_cursor = 0;
     int depth = 0;
     while (m > 0) {
@@ -50,7 +60,7 @@ void attach_cwbvh(DeviceBvh& bvh, cudaStream_t stream) {
             static_cast<int64_t>(m),
             [=] __device__(int64_t i) {
                 CwbvhPlan p;
-                cwbvh_plan(b, tasks[i], p);
+                cwbvh_plan(b, tasks[i], p, cost);
                 cnt[i] = (uint64_t(p.inner) << 32) | p.tris;
             },
             stream, 0, 128);
@@ -77,7 +87,7 @@ void attach_cwbvh(DeviceBvh& bvh, cudaStream_t stream) {
             static_cast<int64_t>(m),
             [=] __device__(int64_t i) {
                 CwbvhPlan p;
-                cwbvh_plan(b, tasks[i], p);
+                cwbvh_plan(b, tasks[i], p, cost);
                 const uint32_t io = static_cast<uint32_t>(off[i] >> 32), to = static_cast<uint32_t>(off[i]);
                 if (!cwbvh_write(b, tasks[i], p, child_start + io, tri_start + to, nodes, wtris, out_tasks + io))
                     atomicExch(failed, 1);
