@@ -1,4 +1,5 @@
 // The grove command line: info, build, render, trace, bench, report.
+#include <chrono>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -109,7 +110,7 @@ int main(int argc, char** argv) {
     std::string scene, builder = "lbvh", variant = "baseline", device = "auto", kernel, out = "grove.png";
     std::string rays_path, hits_path, mode = "ao";
     int bits = 30, leaf = 4, view = 0, width = 0, height = 0, spp = 32;
-    bool any_hit = false, validate = false;
+    bool any_hit = false, validate = false, cwbvh = false;
 
     auto* info = app.add_subcommand("info", "Print a scene's counts, bounds and views");
     info->add_option("scene", scene, "file, standard scene name or generator spec (default: embedded scene)");
@@ -126,6 +127,7 @@ int main(int argc, char** argv) {
     build->add_option("scene", scene, "scene");
     add_build_opts(build);
     build->add_flag("--validate", validate, "run the structural validator");
+    build->add_flag("--cwbvh", cwbvh, "also collapse to the compressed 8-wide tree (Ylitie et al. 2017) and print it");
 
     auto* rnd = app.add_subcommand("render", "Render a view to PNG (primary shading or ambient occlusion)");
     rnd->add_option("scene", scene, "scene");
@@ -206,6 +208,18 @@ int main(int argc, char** argv) {
             if (validate) {
                 validate_bvh(a.host_bvh().view(), s.mesh.view());
                 fmt::print("validator    ok\n");
+            }
+            if (cwbvh) {  // the 8-wide collapse of the tree (on the host here)
+                const HostBvh h = a.host_bvh();
+                const auto t0 = std::chrono::steady_clock::now();
+                const HostCwbvh w = collapse_cwbvh(h.view());
+                const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+                fmt::print("cwbvh        {} nodes, depth {}, {} triangles, collapsed in {:.1f} ms (host)\n", w.nodes.size(),
+                           w.depth, w.tris.size(), ms);
+                if (validate) {
+                    validate_cwbvh(w.view(), s.mesh.view());
+                    fmt::print("cwbvh check  ok\n");
+                }
             }
             return 0;
         }
