@@ -19,6 +19,9 @@ gtest_discover_tests(grove_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 # The CLI: bad input gives a message and exit code 1 or 2, never a crash.
 add_test(NAME cli_errors COMMAND ${CMAKE_COMMAND} -DGROVE=$<TARGET_FILE:grove_cli>
   -DWORK=${CMAKE_CURRENT_BINARY_DIR}/cli -P ${CMAKE_CURRENT_SOURCE_DIR}/cli_errors.cmake)
+# The 8-wide collapse from the CLI on the embedded default scene, with both structural checks.
+add_test(NAME cli_build_cwbvh COMMAND grove_cli build --builder sah --cwbvh --validate --device cpu)
+set_tests_properties(cli_build_cwbvh PROPERTIES PASS_REGULAR_EXPRESSION "cwbvh check  ok" TIMEOUT 120)
 
 # The benchmark study (bench/): the Python side needs numpy, scipy, matplotlib, pytest and
 # jsonschema in GROVE_PYTHON (the Makefile's python-deps makes .venv and passes it).
