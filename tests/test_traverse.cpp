@@ -8,6 +8,7 @@
 #include "grove/grove.hpp"
 #include "src/core/cwbvh.hpp"
 #include "src/core/traverse.hpp"
+#include "src/cpu/parallel.hpp"
 #include "tests/test_util.hpp"
 
 using namespace grove;
@@ -374,4 +375,50 @@ TEST(Traverse, CwbvhBoxTestIsConservative) {
     }
     EXPECT_GT(true_hits, 20000);
     RecordProperty("extra_hits", static_cast<int>(extra));
+}
+
+// The nearest-first CWBVH traversal (the GPU's ylitie_cwbvh_nearest closest-hit body) against
+// brute force on random scenes and against the binary stack traversal on standard scenes.
+TEST(Traverse, CwbvhNearestFirstAgreesWithTheReference) {
+    auto check = [](const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref,
+                    const std::string& what) {
+        const HostCwbvh w = collapse_cwbvh(b.view());
+        ASSERT_LE(w.depth, cwbvh_nearest_max_depth) << what;
+        std::vector<Hit> got(rays.size());
+        cpu::for_each_index(static_cast<int64_t>(rays.size()), [&](int64_t i) {
+            got[i] = trace_cwbvh_nearest(DirectCwbvhLoader{w.nodes.data()}, DirectTriLoader{w.tris.data()}, rays[i]);
+        });
+        EXPECT_TRUE(test::same_closest(m, rays, ref, got)) << what;
+    };
+    for (uint32_t seed : {41u, 42u}) {
+        for (const Mesh& m : {generate_soup(3000, seed), generate_terrain(4000, seed), generate_hairball(3000, seed)}) {
+            const std::vector<Ray> rays = test::random_rays(m, 8000, seed);
+            std::vector<Hit> ref(rays.size());
+            trace_brute_force(m.view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
+            for (int leaf : {1, 4, 15}) {
+                BuildConfig cfg;
+                cfg.max_leaf_size = leaf;
+                check(m, build_bvh_cpu(m.view(), cfg), rays, ref, m.name + " lbvh leaf " + std::to_string(leaf));
+                cfg.builder = Builder::sah;
+                check(m, build_bvh_cpu(m.view(), cfg), rays, ref, m.name + " sah leaf " + std::to_string(leaf));
+            }
+        }
+    }
+    if (!test::scenes_dir()) return;
+    for (const char* name : {"conference", "sponza_crytek"}) {
+        const Scene s = load_scene(name);
+        BuildConfig sah;
+        sah.builder = Builder::sah;
+        const HostBvh b = build_bvh_cpu(s.mesh.view(), sah);
+        const std::vector<Ray> primary = generate_primary_rays(make_camera(s.views[0], 128, 96, s.near_t, s.far_t));
+        std::vector<Hit> ph(primary.size());
+        trace_cpu(b.view(), primary.data(), ph.data(), static_cast<int64_t>(ph.size()), false);
+        check(s.mesh, b, primary, ph, std::string(name) + " primary");
+        SecondaryParams p = secondary_params(s, RayType::diffuse, 0);
+        p.samples = 4;
+        const std::vector<Ray> diffuse = generate_secondary_rays(s.mesh.view(), primary, ph, p);
+        std::vector<Hit> dref(diffuse.size());
+        trace_cpu(b.view(), diffuse.data(), dref.data(), static_cast<int64_t>(dref.size()), false);
+        check(s.mesh, b, diffuse, dref, std::string(name) + " diffuse");
+    }
 }

@@ -114,7 +114,8 @@ GROVE_HD CwbvhFrame cwbvh_frame(const CwbvhWords& n, const RayBoxPre& pre) {
 // traversal takes them nearest first and skips those beyond the hit found so far.
 struct CwbvhLeaves {
     float t[8];
-    uint32_t mask;  // bit s: slot s is a leaf the ray hit
+    uint32_t mask;   // bit s: slot s is a leaf the ray hit
+    uint32_t inner;  // bit s: slot s is an inner child the ray hit
 };
 
 GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv, float tmin,
@@ -125,6 +126,7 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
     const uint32_t oct_inv4 = oct_inv * 0x01010101u;
     uint32_t hits = 0;
     leaves.mask = 0;
+    leaves.inner = 0;
 #if GROVE_ON_DEVICE
 #pragma unroll
 #endif
@@ -156,8 +158,12 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
             if (tn <= tf) {  // empty slots have no child bits
                 const uint32_t child_bits = (child_bits4 >> (8 * k)) & 0xFFu;
                 const uint32_t bit_index = (bit_index4 >> (8 * k)) & 0xFFu;
-                if ((inner_mask4 >> (8 * k)) & 1u) hits |= child_bits << bit_index;
-                else if (child_bits) leaves.mask |= 1u << (4 * half + k);
+                if ((inner_mask4 >> (8 * k)) & 1u) {
+                    hits |= child_bits << bit_index;
+                    leaves.inner |= 1u << (4 * half + k);
+                } else if (child_bits) {
+                    leaves.mask |= 1u << (4 * half + k);
+                }
             }
         }
     }
@@ -188,6 +194,7 @@ inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPr
     const __m128 vmin = _mm_set1_ps(tmin), vmax = _mm_set1_ps(tmax);
     uint32_t hits = 0;
     leaves.mask = 0;
+    leaves.inner = 0;
     for (int half = 0; half < 2; ++half) {
         const uint32_t meta4 = n.w[6 + half];
         const uint32_t lx = n.w[8 + half], hx = n.w[14 + half];
@@ -212,8 +219,12 @@ inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPr
             const int k = __builtin_ctz(static_cast<unsigned>(mask));
             mask &= mask - 1;
             const uint32_t child_bits = (child_bits4 >> (8 * k)) & 0xFFu;
-            if ((inner_mask4 >> (8 * k)) & 1u) hits |= child_bits << ((bit_index4 >> (8 * k)) & 0xFFu);
-            else if (child_bits) leaves.mask |= 1u << (4 * half + k);
+            if ((inner_mask4 >> (8 * k)) & 1u) {
+                hits |= child_bits << ((bit_index4 >> (8 * k)) & 0xFFu);
+                leaves.inner |= 1u << (4 * half + k);
+            } else if (child_bits) {
+                leaves.mask |= 1u << (4 * half + k);
+            }
         }
     }
     return hits;
@@ -255,6 +266,48 @@ inline bool intersect_tri_bits(uint32_t base, uint32_t bits, const DirectTriLoad
 }
 #endif
 
+// The slot among `mask` with the smallest (largest) t; static indices, so t stays in registers
+// on the GPU. Ties go to the lowest slot.
+// Returns the slot; ts its t (read here: a runtime index into t would move it to local memory).
+template <bool Largest>
+GROVE_HD int cwbvh_pick(const float t[8], uint32_t mask, float& ts) {
+    int s = -1;
+    ts = 0.0f;
+#if GROVE_ON_DEVICE
+#pragma unroll
+#endif
+    for (int k = 0; k < 8; ++k)
+        if (((mask >> k) & 1u) && (s < 0 || (Largest ? t[k] > ts : t[k] < ts))) s = k, ts = t[k];
+    return s;
+}
+
+// A node's hit leaves, nearest first (Ylitie et al. test a node's triangles in one group;
+// ordering them lets a near hit cull the farther leaves of the same node). Returns true when
+// any_hit found one.
+template <bool AnyHit, class TriLoader>
+GROVE_HD bool cwbvh_intersect_leaves(const CwbvhWords& n, CwbvhLeaves& leaves, const TriLoader& load_tri,
+                                     const Ray& ray, const RayTriPre& tpre, Hit& hit) {
+    while (leaves.mask) {
+        float ts;
+        const int s = cwbvh_pick<false>(leaves.t, leaves.mask, ts);
+        leaves.mask &= ~(1u << s);
+        if (!AnyHit && ts > hit.t) break;  // the rest are farther still
+        const uint32_t meta = ((s < 4 ? n.w[6] : n.w[7]) >> (8 * (s & 3))) & 0xFFu;  // no runtime index into n
+        if (intersect_tri_bits<AnyHit>(n.w[5], (meta >> 5) << (meta & 0x1Fu), load_tri, ray, tpre, hit) && AnyHit)
+            return true;
+    }
+    return false;
+}
+
+GROVE_HD uint32_t cwbvh_children(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv, float tmin, float tmax,
+                                 CwbvhLeaves& leaves) {
+#if GROVE_HOST_SSE
+    return cwbvh_intersect_children_sse(n, pre, oct_inv, tmin, tmax, leaves);
+#else
+    return cwbvh_intersect_children(n, pre, oct_inv, tmin, tmax, leaves);
+#endif
+}
+
 // Closest hit (or any hit) through the wide tree; the stack holds at most depth - 1 groups.
 template <bool AnyHit, class NodeLoader, class TriLoader>
 GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri, Ray ray) {
@@ -279,30 +332,10 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
             const uint32_t index = node_base + cw_popc(imask & ((1u << slot) - 1u));
             const CwbvhWords n = load_node(static_cast<int32_t>(index));
             CwbvhLeaves leaves;
-#if GROVE_HOST_SSE
-            const uint32_t h = cwbvh_intersect_children_sse(n, bpre, oct_inv, ray.tmin, hit.t, leaves);
-#else
-            const uint32_t h = cwbvh_intersect_children(n, bpre, oct_inv, ray.tmin, hit.t, leaves);
-#endif
+            const uint32_t h = cwbvh_children(n, bpre, oct_inv, ray.tmin, hit.t, leaves);
             node_base = n.w[4];
             node_bits = (h & 0xFF000000u) | (n.w[3] >> 24);
-            // Leaves nearest first (Ylitie et al. test a node's triangles in one group; ordering
-            // them lets a near hit cull the farther leaves of the same node).
-            while (leaves.mask) {
-                int s = -1;
-                float ts = 0.0f;
-#if GROVE_ON_DEVICE
-#pragma unroll
-#endif
-                for (int k = 0; k < 8; ++k)  // static indices: t stays in registers on the GPU
-                    if (((leaves.mask >> k) & 1u) && (s < 0 || leaves.t[k] < ts)) s = k, ts = leaves.t[k];
-                leaves.mask &= ~(1u << s);
-                if (!AnyHit && ts > hit.t) break;  // the rest are farther still
-                const uint32_t meta = ((s < 4 ? n.w[6] : n.w[7]) >> (8 * (s & 3))) & 0xFFu;  // no runtime index into n
-                if (intersect_tri_bits<AnyHit>(n.w[5], (meta >> 5) << (meta & 0x1Fu), load_tri, ray, tpre, hit) &&
-                    AnyHit)
-                    return hit;
-            }
+            if (cwbvh_intersect_leaves<AnyHit>(n, leaves, load_tri, ray, tpre, hit) && AnyHit) return hit;
         }
         if (node_bits <= 0x00FFFFFFu) {
             if (sp == 0) break;
@@ -310,6 +343,53 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
             node_base = stack_base[sp];
             node_bits = stack_bits[sp];
         }
+    }
+    return hit;
+}
+
+// Closest hit with the children of every node visited nearest first, and stack entries that
+// keep their entry distance, so an entry farther than the hit found since it was pushed is
+// dropped (where trace_cwbvh's node groups keep octant order and no distances). Each node
+// pushes at most seven entries, so the stack bounds the depth (cwbvh_nearest_max_depth).
+constexpr int cwbvh_nearest_stack = 192;
+constexpr int cwbvh_nearest_max_depth = (cwbvh_nearest_stack - 1) / 7 + 1;
+
+template <class NodeLoader, class TriLoader>
+GROVE_HD Hit trace_cwbvh_nearest(const NodeLoader& load_node, const TriLoader& load_tri, Ray ray) {
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    const uint32_t oct_inv = cwbvh_oct_inv(ray);
+    Hit hit = miss_hit(ray);
+    uint32_t stack_node[cwbvh_nearest_stack];
+    float stack_t[cwbvh_nearest_stack];
+    int sp = 0;
+    uint32_t node = 0;
+    for (;;) {
+        const CwbvhWords n = load_node(static_cast<int32_t>(node));
+        CwbvhLeaves c;
+        cwbvh_children(n, bpre, oct_inv, ray.tmin, hit.t, c);
+        cwbvh_intersect_leaves<false>(n, c, load_tri, ray, tpre, hit);
+        // Inner children farthest first onto the stack; the nearest is next.
+        const uint32_t imask = n.w[3] >> 24;
+        bool have = false;
+        while (c.inner) {
+            float ts;
+            const int s = cwbvh_pick<true>(c.t, c.inner, ts);
+            c.inner &= ~(1u << s);
+            if (ts > hit.t) continue;  // behind a hit in this node's leaves
+            const uint32_t child = n.w[4] + cw_popc(imask & ((1u << s) - 1u));
+            if (c.inner == 0) {
+                node = child;
+                have = true;
+            } else {
+                stack_node[sp] = child;
+                stack_t[sp++] = ts;
+            }
+        }
+        if (have) continue;
+        while (sp > 0 && stack_t[sp - 1] > hit.t) --sp;
+        if (sp == 0) break;
+        node = stack_node[--sp];
     }
     return hit;
 }

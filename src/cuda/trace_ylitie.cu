@@ -3,12 +3,18 @@
 //
 //   ylitie_cwbvh             one thread per ray.
 //   ylitie_cwbvh_persistent  persistent warps fetching batches of 32 rays from a counter.
+//   ylitie_cwbvh_nearest     closest hit with each node's children nearest first and stack
+//                            entries that keep their distance (culled on pop); beyond the paper.
 //
 // The body is the one the CPU backend runs (trace_cwbvh); here only node loads differ (five
 // 16-byte __ldg). The paper's refinements left out so far: the shared-memory top of the
 // stack, triangle postponing for SIMT efficiency, and the SAH-optimal collapse.
 // Under ITS there is nothing to fix: no warp votes, and the persistent fetch is warp-uniform
 // (all 32 lanes call fetch_batch together, from the loop head only).
+#include <string>
+#include <type_traits>
+
+#include "grove/error.hpp"
 #include "src/core/cwbvh.hpp"
 #include "src/cuda/trace_common.cuh"
 #include "src/cuda/warp_launch.cuh"
@@ -47,6 +53,20 @@ __device__ __forceinline__ void trace_one(const KParams& p, int i) {
     store_hit(p.hits, i, trace_cwbvh<AnyHit>(LdgCwbvhLoader{p.wide.nodes}, LdgTriLoader{p.wide.tris}, r));
 }
 
+// Closest hit nearest first (trace_cwbvh_nearest); any hit as ylitie_cwbvh, where the order
+// does not pay.
+template <bool AnyHit>
+__global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_nearest_kernel(KParams p) {
+    const int i = static_cast<int>(blockIdx.x * blockDim.x + threadIdx.x);
+    if (i >= p.n) return;
+    if (AnyHit) {
+        trace_one<true>(p, i);
+        return;
+    }
+    const Ray r = load_ray(p.rays, i);
+    store_hit(p.hits, i, trace_cwbvh_nearest(LdgCwbvhLoader{p.wide.nodes}, LdgTriLoader{p.wide.tris}, r));
+}
+
 template <bool AnyHit>
 __global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_kernel(KParams p) {
     const int i = static_cast<int>(blockIdx.x * blockDim.x + threadIdx.x);
@@ -76,8 +96,17 @@ struct Persistent {
     template <bool A> static constexpr KernelFn kernel = ylitie_cwbvh_persistent_kernel<A>;
 };
 
+struct Nearest {
+    static constexpr const char* name = "ylitie_cwbvh_nearest";
+    static constexpr bool persistent = false;
+    template <bool A> static constexpr KernelFn kernel = ylitie_cwbvh_nearest_kernel<A>;
+};
+
 template <class Tag>
 TraceLaunch launch(const TraceArgs& a) {
+    if (std::is_same_v<Tag, Nearest> && !a.any_hit && a.bvh.wide.depth > cwbvh_nearest_max_depth)
+        throw Error("CWBVH depth " + std::to_string(a.bvh.wide.depth) + " exceeds ylitie_cwbvh_nearest's limit of " +
+                    std::to_string(cwbvh_nearest_max_depth) + "; use ylitie_cwbvh");
     return warp::launch_chunked<Tag>(a, [&](int64_t off, int n, int* counter) {
         return KParams{a.bvh.wide, a.rays + off, a.hits + off, n, counter};
     });
@@ -88,6 +117,7 @@ TraceLaunch launch(const TraceArgs& a) {
 void register_ylitie_kernels(KernelList& out) {
     out.push_back({OnePerRay::name, launch<OnePerRay>, false, false, true});
     out.push_back({Persistent::name, launch<Persistent>, false, false, true});
+    out.push_back({Nearest::name, launch<Nearest>, false, false, true});
 }
 
 }  // namespace grove::cuda
