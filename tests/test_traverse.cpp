@@ -20,7 +20,8 @@ void check_against_brute_force(const Mesh& m, const BuildConfig& cfg, int64_t nr
     const std::vector<Ray> rays = test::random_rays(m, nrays, seed);
     std::vector<Hit> ref(nrays), ref_any(nrays);
     trace_brute_force(m.view(), rays.data(), ref.data(), nrays, false);
-    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh}) {
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
+                        CpuKernel::ylitie_cwbvh_nearest}) {
         SCOPED_TRACE(std::string(to_string(k)) + " on " + m.name + " " + to_string(cfg.builder));
         std::vector<Hit> got(nrays), any(nrays);
         trace_cpu(bvh.view(), rays.data(), got.data(), nrays, false, k);
@@ -65,7 +66,8 @@ TEST(Traverse, SingleTriangleAndDegenerates) {
         {{0.25f, 0.25f, -1}, 0, {0, 0, 1}, 0.5f},      // too short
         {{0.25f, 0.25f, -1}, 2, {0, 0, 1}, 5},         // starts past it
     };
-    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh}) {
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
+                        CpuKernel::ylitie_cwbvh_nearest}) {
         std::vector<Hit> h(rays.size());
         trace_cpu(bvh.view(), rays.data(), h.data(), static_cast<int64_t>(rays.size()), false, k);
         EXPECT_EQ(h[0].prim, 0);
@@ -125,7 +127,8 @@ TEST(Traverse, StandardSceneKernelsAgree) {
                 std::vector<Hit> closest(n);
                 trace_cpu(b_l.view(), rays.data(), closest.data(), n, false, CpuKernel::stack);
                 for (const HostBvh* b : {&b_l, &b_s})
-                    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh}) {
+                    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
+                        CpuKernel::ylitie_cwbvh_nearest}) {
                         SCOPED_TRACE(std::string(name) + " view " + std::to_string(v) + " " + to_string(type) + " " +
                                      to_string(k) + (b == &b_s ? " sah" : " lbvh"));
                         std::vector<Hit> got(n), any(n);

@@ -119,7 +119,8 @@ public:
     std::vector<std::string> kernels() const override { return kernel_names(Device::cpu); }
     nlohmann::ordered_json launch_meta(const std::string& kernel) const override {
         nlohmann::ordered_json j = nlohmann::ordered_json::object();
-        if (parse_cpu_kernel(kernel) == CpuKernel::ylitie_cwbvh && !bvh_.wide.nodes.empty())
+        const CpuKernel k = parse_cpu_kernel(kernel);
+        if ((k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) && !bvh_.wide.nodes.empty())
             j["cwbvh"] = {{"nodes", bvh_.wide.nodes.size()}, {"depth", bvh_.wide.depth}, {"collapse_wall_ms", collapse_ms_}};
         return j;
     }
@@ -148,7 +149,7 @@ public:
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
         const CpuKernel k = parse_cpu_kernel(kernel);
         if (k == CpuKernel::stack_bvh4 && bvh4_.nodes.empty()) bvh4_ = collapse_bvh4(bvh_.view());  // untimed
-        if (k == CpuKernel::ylitie_cwbvh && bvh_.wide.nodes.empty()) {  // untimed
+        if ((k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) && bvh_.wide.nodes.empty()) {  // untimed
             const auto c0 = std::chrono::steady_clock::now();
             attach_cwbvh(bvh_);
             collapse_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - c0).count();

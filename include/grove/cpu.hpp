@@ -23,8 +23,9 @@ void validate_bvh(const BvhView& bvh, const MeshView& mesh);
 
 // stack_bvh4: the stack traversal over a 4-wide collapse of the tree (HostBvh4), four child
 // boxes per SSE register; the same closest hits as `stack` but for ulp-level ties at box faces.
-// ylitie_cwbvh: the compressed 8-wide tree's traversal (bvh.wide, else collapsed per call).
-enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, brute_force };
+// ylitie_cwbvh: the compressed 8-wide tree's traversal (bvh.wide, else collapsed per call);
+// ylitie_cwbvh_nearest: the same tree, closest hits with children nearest first (as on the GPU).
+enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest, brute_force };
 const char* to_string(CpuKernel k);
 CpuKernel parse_cpu_kernel(const std::string& s);
 
@@ -59,8 +60,9 @@ void attach_cwbvh(HostBvh& bvh);
 // mesh's vertices, every node is reached once, the depth is right and every quantized child
 // box contains its child's triangles.
 void validate_cwbvh(const CwbvhView& wide, const MeshView& mesh);
-// The `ylitie_cwbvh` kernel on the CPU: the traversal body the GPU kernel runs.
-void trace_cpu_cwbvh(const CwbvhView& wide, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
+// The `ylitie_cwbvh` kernels on the CPU: the traversal bodies the GPU kernels run (nearest:
+// trace_cwbvh_nearest for closest hits; it refuses wide trees deeper than 28).
+void trace_cpu_cwbvh(const CwbvhView& wide, const Ray* rays, Hit* hits, int64_t n, bool any_hit, bool nearest = false);
 
 // The brute-force reference over the mesh itself (no BVH).
 void trace_brute_force(const MeshView& mesh, const Ray* rays, Hit* hits, int64_t n, bool any_hit);

@@ -463,7 +463,7 @@ struct PyBvh {
     // The view for a kernel: the 8-wide tree is collapsed on first use of a CWBVH kernel.
     mutable std::mutex wide_mutex;
     BvhView view_for(const std::string& kernel) const {
-        const bool wide = kernel == "ylitie_cwbvh" || kernel == "cwbvh" || kernel == "ylitie_cwbvh_persistent";
+        const bool wide = kernel.rfind("ylitie_", 0) == 0 || kernel == "cwbvh";
         if (wide) {
             std::lock_guard<std::mutex> lock(wide_mutex);
 #if GROVE_WITH_CUDA

@@ -24,7 +24,7 @@ Device default_device() { return cuda_available() ? Device::cuda : Device::cpu; 
 
 std::vector<std::string> kernel_names(Device d) {
     if (d == Device::cuda) return cuda_kernel_names();
-    return {"stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh"};
+    return {"stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest"};
 }
 
 namespace {
@@ -44,7 +44,7 @@ struct CpuAccel final : Accel::Impl {
             return;
         }
         BvhView v = bvh.view();
-        if (k == CpuKernel::ylitie_cwbvh) {
+        if (k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) {
             std::call_once(wide_once, [&] { wide = collapse_cwbvh(v); });
             v.wide = wide.view();
         }

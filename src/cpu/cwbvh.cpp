@@ -92,7 +92,8 @@ struct Checker {
 };
 
 template <bool AnyHit>
-Hit trace_one(const CwbvhView& w, const Ray& r) {
+Hit trace_one(const CwbvhView& w, const Ray& r, bool nearest) {
+    if (!AnyHit && nearest) return trace_cwbvh_nearest(DirectCwbvhLoader{w.nodes}, DirectTriLoader{w.tris}, r);
     return trace_cwbvh<AnyHit>(DirectCwbvhLoader{w.nodes}, DirectTriLoader{w.tris}, r);
 }
 
@@ -168,13 +169,17 @@ void validate_cwbvh(const CwbvhView& w, const MeshView& mesh) {
                     " found");
 }
 
-void trace_cpu_cwbvh(const CwbvhView& w, const Ray* rays, Hit* hits, int64_t n, bool any_hit) {
+void trace_cpu_cwbvh(const CwbvhView& w, const Ray* rays, Hit* hits, int64_t n, bool any_hit, bool nearest) {
     if (w.node_count <= 0 || !w.nodes) throw Error("trace_cpu_cwbvh: no 8-wide tree (attach_cwbvh)");
+    if (nearest && !any_hit && w.depth > cwbvh_nearest_max_depth)
+        throw Error("CWBVH depth " + std::to_string(w.depth) + " exceeds ylitie_cwbvh_nearest's limit of " +
+                    std::to_string(cwbvh_nearest_max_depth) + "; use ylitie_cwbvh");
     if (w.depth > traversal_stack_size + 1)
         throw Error("CWBVH depth " + std::to_string(w.depth) + " exceeds the stack kernels' limit of " +
                     std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
     cpu::for_each_index(
-        n, [&](int64_t i) { hits[i] = any_hit ? trace_one<true>(w, rays[i]) : trace_one<false>(w, rays[i]); }, 256);
+        n, [&](int64_t i) { hits[i] = any_hit ? trace_one<true>(w, rays[i], nearest) : trace_one<false>(w, rays[i], nearest); },
+        256);
 }
 
 }  // namespace grove

@@ -15,6 +15,7 @@ const char* to_string(CpuKernel k) {
         case CpuKernel::stackless: return "stackless_hapala";
         case CpuKernel::stack_bvh4: return "stack_bvh4";
         case CpuKernel::ylitie_cwbvh: return "ylitie_cwbvh";
+        case CpuKernel::ylitie_cwbvh_nearest: return "ylitie_cwbvh_nearest";
         case CpuKernel::brute_force: return "brute_force";
         default: return "stack";
     }
@@ -24,8 +25,9 @@ CpuKernel parse_cpu_kernel(const std::string& s) {
     if (s == "stackless" || s == "stackless_hapala") return CpuKernel::stackless;
     if (s == "stack_bvh4" || s == "bvh4") return CpuKernel::stack_bvh4;
     if (s == "ylitie_cwbvh" || s == "cwbvh") return CpuKernel::ylitie_cwbvh;
+    if (s == "ylitie_cwbvh_nearest") return CpuKernel::ylitie_cwbvh_nearest;
     if (s == "brute" || s == "brute_force") return CpuKernel::brute_force;
-    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless_hapala, stack_bvh4, ylitie_cwbvh or brute_force)");
+    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless_hapala, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest or brute_force)");
 }
 
 void validate_rays(const Ray* rays, int64_t n) {
@@ -44,9 +46,11 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
         trace_cpu_bvh4(collapse_bvh4(bvh), bvh.tris, rays, hits, n, any_hit);
         return;
     }
-    if (kernel == CpuKernel::ylitie_cwbvh) {  // the attached wide tree, else a collapse per call
-        if (bvh.wide.nodes) trace_cpu_cwbvh(bvh.wide, rays, hits, n, any_hit);
-        else trace_cpu_cwbvh(collapse_cwbvh(bvh).view(), rays, hits, n, any_hit);
+    if (kernel == CpuKernel::ylitie_cwbvh || kernel == CpuKernel::ylitie_cwbvh_nearest) {
+        // the attached wide tree, else a collapse per call
+        const bool nearest = kernel == CpuKernel::ylitie_cwbvh_nearest;
+        if (bvh.wide.nodes) trace_cpu_cwbvh(bvh.wide, rays, hits, n, any_hit, nearest);
+        else trace_cpu_cwbvh(collapse_cwbvh(bvh).view(), rays, hits, n, any_hit, nearest);
         return;
     }
     if (kernel == CpuKernel::stack && bvh.depth > traversal_stack_size + 1)
