@@ -6,9 +6,10 @@
 //   ylitie_cwbvh_nearest     closest hit with each node's children nearest first and stack
 //                            entries that keep their distance (culled on pop); beyond the paper.
 //
-// The body is the one the CPU backend runs (trace_cwbvh); here only node loads differ (five
-// 16-byte __ldg). The paper's refinements left out so far: the shared-memory top of the
-// stack, triangle postponing for SIMT efficiency, and the SAH-optimal collapse.
+// The bodies are the ones the CPU backend runs (trace_cwbvh, trace_cwbvh_nearest); here only
+// node loads differ (five 16-byte __ldg). The tree comes from the SAH-optimal collapse
+// (cuda::attach_cwbvh). The paper's refinements left out so far: the shared-memory top of the
+// stack and triangle postponing for SIMT efficiency.
 // Under ITS there is nothing to fix: no warp votes, and the persistent fetch is warp-uniform
 // (all 32 lanes call fetch_batch together, from the loop head only).
 #include <string>
