@@ -102,7 +102,9 @@ GROVE_HD CwbvhFrame cwbvh_frame(const CwbvhWords& n, const RayBoxPre& pre) {
     return {cwbvh_axis(cw_as_float(n.w[0]), e & 0xFFu, pre.org.x, pre.inv_dir.x),
             cwbvh_axis(cw_as_float(n.w[1]), (e >> 8) & 0xFFu, pre.org.y, pre.inv_dir.y),
             cwbvh_axis(cw_as_float(n.w[2]), (e >> 16) & 0xFFu, pre.org.z, pre.inv_dir.z),
-            pre.inv_dir.x < 0.0f, pre.inv_dir.y < 0.0f, pre.inv_dir.z < 0.0f};
+            pre.inv_dir.x < 0.0f,
+            pre.inv_dir.y < 0.0f,
+            pre.inv_dir.z < 0.0f};
 }
 
 // Tests the node's eight child boxes against [tmin, tmax]. Returns the hit mask: inner
@@ -175,8 +177,8 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
 // to floats exactly), the same planes and widening as the scalar test, unfused products and
 // sums, which the widening covers. Hits may differ from the scalar test's only for boxes
 // within the widening, and those are conservative either way.
-inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv,
-                                             float tmin, float tmax, CwbvhLeaves& leaves) {
+inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPre& pre, uint32_t oct_inv, float tmin,
+                                             float tmax, CwbvhLeaves& leaves) {
     const CwbvhFrame f = cwbvh_frame(n, pre);
     const CwbvhAxis &ax = f.x, &ay = f.y, &az = f.z;
     const bool nx = f.nx, ny = f.ny, nz = f.nz;
@@ -291,7 +293,7 @@ GROVE_HD bool cwbvh_intersect_leaves(const CwbvhWords& n, CwbvhLeaves& leaves, c
         float ts;
         const int s = cwbvh_pick<false>(leaves.t, leaves.mask, ts);
         leaves.mask &= ~(1u << s);
-        if (!AnyHit && ts > hit.t) break;  // the rest are farther still
+        if (!AnyHit && ts > hit.t) break;                                            // the rest are farther still
         const uint32_t meta = ((s < 4 ? n.w[6] : n.w[7]) >> (8 * (s & 3))) & 0xFFu;  // no runtime index into n
         if (intersect_tri_bits<AnyHit>(n.w[5], (meta >> 5) << (meta & 0x1Fu), load_tri, ray, tpre, hit) && AnyHit)
             return true;

@@ -34,7 +34,7 @@ struct CwbvhItem {
     int32_t node;   // binary inner node, or -1 for triangles
     int32_t first;  // triangles [first, first + count) of the binary tree
     int32_t count;
-    int32_t wrap;   // a leaf that becomes a wide node of its own
+    int32_t wrap;  // a leaf that becomes a wide node of its own
 };
 
 // Up to eight slots in slot order; node == -1 && count == 0 is an empty slot.
@@ -45,9 +45,7 @@ struct CwbvhPlan {
     uint32_t tris;   // triangles in leaf slots
 };
 
-GROVE_HD int cwbvh_item_slots(const CwbvhItem& it) {
-    return it.node >= 0 || it.wrap ? 1 : (it.count + 2) / 3;
-}
+GROVE_HD int cwbvh_item_slots(const CwbvhItem& it) { return it.node >= 0 || it.wrap ? 1 : (it.count + 2) / 3; }
 GROVE_HD double cwbvh_area(const Aabb& b) {
     const double dx = dsub_rn(b.hi.x, b.lo.x), dy = dsub_rn(b.hi.y, b.lo.y), dz = dsub_rn(b.hi.z, b.lo.z);
     return dadd_rn(dadd_rn(dmul_rn(dx, dy), dmul_rn(dy, dz)), dmul_rn(dz, dx));
@@ -196,10 +194,13 @@ GROVE_HD void cwbvh_expand(const BvhView& b, const float* cost, int32_t node, Cw
             cwbvh_child_costs(cost, b.nodes[ref], 1, gb);
             int kk;
             const Aabb rb = child_box(n, c);
-            const float own = add_rn(mul_rn(static_cast<float>(cwbvh_area(rb)), cwbvh_node_cost), cwbvh_split(ga, gb, 8, kk));
+            const float own =
+                add_rn(mul_rn(static_cast<float>(cwbvh_area(rb)), cwbvh_node_cost), cwbvh_split(ga, gb, 8, kk));
             const float split = j >= 2 ? cwbvh_split(ga, gb, j, kk) : cwbvh_inf;
-            if (split < own && sp < 16) todo[sp++] = {ref, j};
-            else items.push({rb, ref, 0, 0, 0});
+            if (split < own && sp < 16)
+                todo[sp++] = {ref, j};
+            else
+                items.push({rb, ref, 0, 0, 0});
         }
     }
 }
@@ -273,8 +274,10 @@ GROVE_HD void cwbvh_plan(const BvhView& b, const CwbvhTask& t, CwbvhPlan& plan, 
             continue;
         }
         plan.slot[s] = slots[child_in[s]];
-        if (plan.slot[s].node >= 0 || plan.slot[s].wrap) ++plan.inner;
-        else plan.tris += static_cast<uint32_t>(plan.slot[s].count);
+        if (plan.slot[s].node >= 0 || plan.slot[s].wrap)
+            ++plan.inner;
+        else
+            plan.tris += static_cast<uint32_t>(plan.slot[s].count);
     }
 }
 

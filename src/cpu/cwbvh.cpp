@@ -1,17 +1,18 @@
 // The compressed 8-wide BVH of Ylitie, Karras and Laine 2017 on the host: the collapse (the
 // level-by-level steps of src/core/cwbvh_build.hpp, which the GPU runs too), its structural
 // check, and the CPU kernel over the shared traversal body.
+#include "src/core/cwbvh.hpp"
+
 #include <algorithm>
-#include <atomic>
-#include <numeric>
 #include <array>
+#include <atomic>
 #include <cmath>
+#include <numeric>
 #include <string>
 #include <vector>
 
 #include "grove/cpu.hpp"
 #include "grove/error.hpp"
-#include "src/core/cwbvh.hpp"
 #include "src/core/cwbvh_build.hpp"
 #include "src/core/lbvh.hpp"
 #include "src/cpu/parallel.hpp"
@@ -109,9 +110,9 @@ HostCwbvh collapse_cwbvh(const BvhView& b) {
     // write (the GPU's steps).
     std::vector<float> cost(8 * static_cast<size_t>(b.node_count));
     std::vector<int32_t> arrivals(static_cast<size_t>(b.node_count), 0);
-    cpu::for_each_index(b.node_count, [&](int64_t i) {
-        cwbvh_cost_climb(b, cost.data(), arrivals.data(), static_cast<int32_t>(i));
-    }, 1024);
+    cpu::for_each_index(
+        b.node_count, [&](int64_t i) { cwbvh_cost_climb(b, cost.data(), arrivals.data(), static_cast<int32_t>(i)); },
+        1024);
     const float* cp = cost.data();
     std::vector<CwbvhTask> cur{{0, 0}}, next;
     std::vector<uint64_t> counts, offsets;
@@ -122,26 +123,33 @@ HostCwbvh collapse_cwbvh(const BvhView& b) {
         const int64_t m = static_cast<int64_t>(cur.size());
         counts.resize(m);
         offsets.resize(m);
-        cpu::for_each_index(m, [&](int64_t i) {
-            CwbvhPlan p;
-            cwbvh_plan(b, cur[i], p, cp);
-            counts[i] = (uint64_t(p.inner) << 32) | p.tris;
-        }, 64);
+        cpu::for_each_index(
+            m,
+            [&](int64_t i) {
+                CwbvhPlan p;
+                cwbvh_plan(b, cur[i], p, cp);
+                counts[i] = (uint64_t(p.inner) << 32) | p.tris;
+            },
+            64);
         std::exclusive_scan(counts.begin(), counts.end(), offsets.begin(), uint64_t(0));
         const uint64_t total = offsets.back() + counts.back();
         const uint32_t inner = static_cast<uint32_t>(total >> 32), tris = static_cast<uint32_t>(total);
-        if (tri_cursor + tris > out.tris.size()) throw Error("collapse_cwbvh: the leaves hold more triangles than the tree");
+        if (tri_cursor + tris > out.tris.size())
+            throw Error("collapse_cwbvh: the leaves hold more triangles than the tree");
         const uint32_t child_start = static_cast<uint32_t>(out.nodes.size());
         out.nodes.resize(out.nodes.size() + inner);
         next.resize(inner);
-        cpu::for_each_index(m, [&](int64_t i) {
-            CwbvhPlan p;
-            cwbvh_plan(b, cur[i], p, cp);
-            const uint32_t io = static_cast<uint32_t>(offsets[i] >> 32), to = static_cast<uint32_t>(offsets[i]);
-            if (!cwbvh_write(b, cur[i], p, child_start + io, static_cast<uint32_t>(tri_cursor) + to, out.nodes.data(),
-                             out.tris.data(), next.data() + io))
-                failed = true;
-        }, 64);
+        cpu::for_each_index(
+            m,
+            [&](int64_t i) {
+                CwbvhPlan p;
+                cwbvh_plan(b, cur[i], p, cp);
+                const uint32_t io = static_cast<uint32_t>(offsets[i] >> 32), to = static_cast<uint32_t>(offsets[i]);
+                if (!cwbvh_write(b, cur[i], p, child_start + io, static_cast<uint32_t>(tri_cursor) + to,
+                                 out.nodes.data(), out.tris.data(), next.data() + io))
+                    failed = true;
+            },
+            64);
         tri_cursor += tris;
         cur.swap(next);
     }
@@ -178,7 +186,10 @@ void trace_cpu_cwbvh(const CwbvhView& w, const Ray* rays, Hit* hits, int64_t n, 
         throw Error("CWBVH depth " + std::to_string(w.depth) + " exceeds the stack kernels' limit of " +
                     std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
     cpu::for_each_index(
-        n, [&](int64_t i) { hits[i] = any_hit ? trace_one<true>(w, rays[i], nearest) : trace_one<false>(w, rays[i], nearest); },
+        n,
+        [&](int64_t i) {
+            hits[i] = any_hit ? trace_one<true>(w, rays[i], nearest) : trace_one<false>(w, rays[i], nearest);
+        },
         256);
 }
 

@@ -2,9 +2,8 @@
 // bottom-up; then level by level plan and count, CUB scan, plan again and write), the same the
 // CPU runs, so the trees are equal node for node. One synchronisation per level reads the
 // level's totals.
-#include <cub/device/device_scan.cuh>
-
 #include <algorithm>
+#include <cub/device/device_scan.cuh>
 #include <utility>
 
 #include "grove/error.hpp"

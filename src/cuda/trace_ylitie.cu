@@ -89,18 +89,21 @@ using KernelFn = void (*)(KParams);
 struct OnePerRay {
     static constexpr const char* name = "ylitie_cwbvh";
     static constexpr bool persistent = false;
-    template <bool A> static constexpr KernelFn kernel = ylitie_cwbvh_kernel<A>;
+    template <bool A>
+    static constexpr KernelFn kernel = ylitie_cwbvh_kernel<A>;
 };
 struct Persistent {
     static constexpr const char* name = "ylitie_cwbvh_persistent";
     static constexpr bool persistent = true;
-    template <bool A> static constexpr KernelFn kernel = ylitie_cwbvh_persistent_kernel<A>;
+    template <bool A>
+    static constexpr KernelFn kernel = ylitie_cwbvh_persistent_kernel<A>;
 };
 
 struct Nearest {
     static constexpr const char* name = "ylitie_cwbvh_nearest";
     static constexpr bool persistent = false;
-    template <bool A> static constexpr KernelFn kernel = ylitie_cwbvh_nearest_kernel<A>;
+    template <bool A>
+    static constexpr KernelFn kernel = ylitie_cwbvh_nearest_kernel<A>;
 };
 
 template <class Tag>
