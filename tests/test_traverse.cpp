@@ -425,3 +425,23 @@ TEST(Traverse, CwbvhNearestFirstAgreesWithTheReference) {
         check(s.mesh, b, diffuse, dref, std::string(name) + " diffuse");
     }
 }
+
+// The wide kernels refuse what they cannot trace with a message: no wide tree, and trees deeper
+// than their stacks.
+TEST(Traverse, CwbvhKernelsRefuseWhatTheyCannotTrace) {
+    const Mesh m = generate_soup(500, 3);
+    const HostBvh b = build_bvh_cpu(m.view());
+    HostCwbvh w = collapse_cwbvh(b.view());
+    const std::vector<Ray> rays = test::random_rays(m, 10, 1);
+    std::vector<Hit> hits(rays.size());
+    const int64_t n = static_cast<int64_t>(rays.size());
+    EXPECT_THROW(trace_cpu_cwbvh(CwbvhView{}, rays.data(), hits.data(), n, false), Error);
+    CwbvhView v = w.view();
+    v.depth = cwbvh_nearest_max_depth + 1;
+    EXPECT_THROW(trace_cpu_cwbvh(v, rays.data(), hits.data(), n, false, true), Error);
+    EXPECT_NO_THROW(trace_cpu_cwbvh(v, rays.data(), hits.data(), n, false, false));  // octant groups: 65 levels
+    EXPECT_NO_THROW(trace_cpu_cwbvh(v, rays.data(), hits.data(), n, true, true));    // any hit: octant groups
+    v.depth = traversal_stack_size + 2;
+    EXPECT_THROW(trace_cpu_cwbvh(v, rays.data(), hits.data(), n, false, false), Error);
+    EXPECT_THROW(collapse_cwbvh(BvhView{}), Error);
+}
