@@ -285,7 +285,9 @@ TEST(Traverse, CwbvhCollapseIsValid) {
                 EXPECT_EQ(0, std::memcmp(again.tris.data(), w.tris.data(), sizeof(PackedTri) * w.tris.size()));
                 EXPECT_LE(w.depth, b.depth);
                 // Leaves of more than 3 triangles take several slots (and past 8, a node of their own).
-                if (m.triangle_count() > 1000 && leaf <= 4) EXPECT_LT(w.nodes.size(), b.nodes.size() / 2);
+                if (m.triangle_count() > 1000 && leaf <= 4) {
+                    EXPECT_LT(w.nodes.size(), b.nodes.size() / 2);
+                }
             }
     const Mesh m = generate_hairball(3000, 5);
     const HostBvh b = build_bvh_cpu(m.view());

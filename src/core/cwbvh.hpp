@@ -112,6 +112,18 @@ GROVE_HD CwbvhFrame cwbvh_frame(const CwbvhWords& n, const RayBoxPre& pre) {
 // Per node, the near and far planes are picked per axis for four children at once (a
 // negative inverse makes hi the near plane), and the meta bytes are decoded four at a time
 // (Ylitie et al.'s SWAR form).
+// Four meta bytes decoded at once (Ylitie et al.'s SWAR form): inner_mask4 0xFF in the bytes of
+// inner children (offset field 24..31), each child's hit bit index (inner: 24 + slot ^ oct_inv)
+// and its bits (inner: 1; leaf: the unary triangle count; empty: 0).
+struct CwbvhMeta4 {
+    uint32_t inner_mask4, bit_index4, child_bits4;
+};
+GROVE_HD CwbvhMeta4 cwbvh_meta4(uint32_t meta4, uint32_t oct_inv4) {
+    const uint32_t is_inner4 = (meta4 & (meta4 << 1)) & 0x10101010u;
+    const uint32_t inner_mask4 = (is_inner4 >> 4) * 0xFFu;
+    return {inner_mask4, (meta4 ^ (oct_inv4 & inner_mask4)) & 0x1F1F1F1Fu, (meta4 >> 5) & 0x07070707u};
+}
+
 // The hit leaf slots of a node: their entry distances and which slots they are, so that the
 // traversal takes them nearest first and skips those beyond the hit found so far.
 struct CwbvhLeaves {
@@ -133,11 +145,8 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
 #pragma unroll
 #endif
     for (int half = 0; half < 2; ++half) {
-        const uint32_t meta4 = n.w[6 + half];
-        const uint32_t is_inner4 = (meta4 & (meta4 << 1)) & 0x10101010u;  // offset field 24..31
-        const uint32_t inner_mask4 = (is_inner4 >> 4) * 0xFFu;
-        const uint32_t bit_index4 = (meta4 ^ (oct_inv4 & inner_mask4)) & 0x1F1F1F1Fu;
-        const uint32_t child_bits4 = (meta4 >> 5) & 0x07070707u;
+        const CwbvhMeta4 m = cwbvh_meta4(n.w[6 + half], oct_inv4);
+        const uint32_t inner_mask4 = m.inner_mask4, bit_index4 = m.bit_index4, child_bits4 = m.child_bits4;
         const uint32_t lx = n.w[8 + half], hx = n.w[14 + half];
         const uint32_t ly = n.w[10 + half], hy = n.w[16 + half];
         const uint32_t lz = n.w[12 + half], hz = n.w[18 + half];
@@ -213,10 +222,8 @@ inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPr
         int mask = _mm_movemask_ps(_mm_cmple_ps(tn, tf));
         if (!mask) continue;
         _mm_storeu_ps(leaves.t + 4 * half, tn);
-        const uint32_t is_inner4 = (meta4 & (meta4 << 1)) & 0x10101010u;
-        const uint32_t inner_mask4 = (is_inner4 >> 4) * 0xFFu;
-        const uint32_t bit_index4 = (meta4 ^ (oct_inv4 & inner_mask4)) & 0x1F1F1F1Fu;
-        const uint32_t child_bits4 = (meta4 >> 5) & 0x07070707u;
+        const CwbvhMeta4 m = cwbvh_meta4(meta4, oct_inv4);
+        const uint32_t inner_mask4 = m.inner_mask4, bit_index4 = m.bit_index4, child_bits4 = m.child_bits4;
         while (mask) {
             const int k = __builtin_ctz(static_cast<unsigned>(mask));
             mask &= mask - 1;

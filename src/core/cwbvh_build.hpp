@@ -45,7 +45,6 @@ struct CwbvhPlan {
     uint32_t tris;   // triangles in leaf slots
 };
 
-GROVE_HD int cwbvh_item_slots(const CwbvhItem& it) { return it.node >= 0 || it.wrap ? 1 : (it.count + 2) / 3; }
 GROVE_HD double cwbvh_area(const Aabb& b) {
     const double dx = dsub_rn(b.hi.x, b.lo.x), dy = dsub_rn(b.hi.y, b.lo.y), dz = dsub_rn(b.hi.z, b.lo.z);
     return dadd_rn(dadd_rn(dmul_rn(dx, dy), dmul_rn(dy, dz)), dmul_rn(dz, dx));
@@ -59,20 +58,12 @@ GROVE_HD Aabb cwbvh_tris_box(const BvhView& b, int32_t first, int32_t count) {
     return box;
 }
 
-// Items holds at most ten entries: two children, or up to eight after opening.
+// A wide node's children before leaves split into slots: at most eight, since every item
+// takes at least one of the eight slots.
 struct CwbvhItems {
-    CwbvhItem v[10];
+    CwbvhItem v[8];
     int n = 0;
     GROVE_HD void push(const CwbvhItem& it) { v[n++] = it; }
-    GROVE_HD void erase_at(int i) {
-        for (int k = i; k + 1 < n; ++k) v[k] = v[k + 1];
-        --n;
-    }
-    GROVE_HD int slots() const {
-        int s = 0;
-        for (int k = 0; k < n; ++k) s += cwbvh_item_slots(v[k]);
-        return s;
-    }
 };
 
 // ---- The SAH-optimal choice of Ylitie et al. (section 3.1), adapted to leaves of up to 15
@@ -160,13 +151,14 @@ GROVE_HD void cwbvh_cost_climb(const BvhView& b, float* cost, int32_t* arrivals,
 }
 
 // The items of a wide node whose slots the children of binary node `node` share (budget 8),
-// following the costs: a child with budget j splits further if that beats one slot.
+// following the costs: an inner child with budget j splits further if that beats one slot,
+// i.e. if its cost for j slots is below its cost for one (a wide node of its own).
 GROVE_HD void cwbvh_expand(const BvhView& b, const float* cost, int32_t node, CwbvhItems& items) {
     struct Entry {
         int32_t node;
         int budget;
     };
-    Entry todo[16];
+    Entry todo[4];  // each waiting entry has a budget of at least 2, and they sum to at most 8
     int sp = 0;
     todo[sp++] = {node, 8};
     while (sp > 0) {
@@ -188,19 +180,10 @@ GROVE_HD void cwbvh_expand(const BvhView& b, const float* cost, int32_t node, Cw
                 items.push(it);
                 continue;
             }
-            // One slot (a wide node of its own) unless sharing j slots is cheaper.
-            float ga[9], gb[9];
-            cwbvh_child_costs(cost, b.nodes[ref], 0, ga);
-            cwbvh_child_costs(cost, b.nodes[ref], 1, gb);
-            int kk;
-            const Aabb rb = child_box(n, c);
-            const float own =
-                add_rn(mul_rn(static_cast<float>(cwbvh_area(rb)), cwbvh_node_cost), cwbvh_split(ga, gb, 8, kk));
-            const float split = j >= 2 ? cwbvh_split(ga, gb, j, kk) : cwbvh_inf;
-            if (split < own && sp < 16)
+            if (j >= 2 && cost[8 * ref + j - 1] < cost[8 * ref])
                 todo[sp++] = {ref, j};
             else
-                items.push({rb, ref, 0, 0, 0});
+                items.push({child_box(n, c), ref, 0, 0, 0});
         }
     }
 }
@@ -213,13 +196,6 @@ GROVE_HD void cwbvh_plan(const BvhView& b, const CwbvhTask& t, CwbvhPlan& plan, 
     } else {
         const int32_t first = leaf_first(t.ref), count = leaf_count(t.ref);
         items.push({cwbvh_tris_box(b, first, count), -1, first, count, 0});
-    }
-    // Wrap the largest leaves until the children fit (two children of 15 triangles need 10).
-    while (items.slots() > 8) {
-        int big = 0;
-        for (int k = 1; k < items.n; ++k)
-            if (cwbvh_item_slots(items.v[k]) > cwbvh_item_slots(items.v[big])) big = k;
-        items.v[big].wrap = 1;
     }
     // One entry per slot: leaves of more than three triangles split into runs of three.
     CwbvhItem slots[8];

@@ -4,7 +4,6 @@
 #include "src/core/cwbvh.hpp"
 
 #include <algorithm>
-#include <array>
 #include <atomic>
 #include <cmath>
 #include <numeric>
