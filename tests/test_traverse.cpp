@@ -7,6 +7,7 @@
 
 #include "grove/grove.hpp"
 #include "src/core/cwbvh.hpp"
+#include "src/core/stackless_afra.hpp"
 #include "src/core/traverse.hpp"
 #include "src/cpu/parallel.hpp"
 #include "tests/test_util.hpp"
@@ -21,7 +22,7 @@ void check_against_brute_force(const Mesh& m, const BuildConfig& cfg, int64_t nr
     std::vector<Hit> ref(nrays), ref_any(nrays);
     trace_brute_force(m.view(), rays.data(), ref.data(), nrays, false);
     for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                        CpuKernel::ylitie_cwbvh_nearest}) {
+                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
         SCOPED_TRACE(std::string(to_string(k)) + " on " + m.name + " " + to_string(cfg.builder));
         std::vector<Hit> got(nrays), any(nrays);
         trace_cpu(bvh.view(), rays.data(), got.data(), nrays, false, k);
@@ -67,7 +68,7 @@ TEST(Traverse, SingleTriangleAndDegenerates) {
         {{0.25f, 0.25f, -1}, 2, {0, 0, 1}, 5},         // starts past it
     };
     for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                        CpuKernel::ylitie_cwbvh_nearest}) {
+                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
         std::vector<Hit> h(rays.size());
         trace_cpu(bvh.view(), rays.data(), h.data(), static_cast<int64_t>(rays.size()), false, k);
         EXPECT_EQ(h[0].prim, 0);
@@ -128,7 +129,7 @@ TEST(Traverse, StandardSceneKernelsAgree) {
                 trace_cpu(b_l.view(), rays.data(), closest.data(), n, false, CpuKernel::stack);
                 for (const HostBvh* b : {&b_l, &b_s})
                     for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                        CpuKernel::ylitie_cwbvh_nearest}) {
+                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
                         SCOPED_TRACE(std::string(name) + " view " + std::to_string(v) + " " + to_string(type) + " " +
                                      to_string(k) + (b == &b_s ? " sah" : " lbvh"));
                         std::vector<Hit> got(n), any(n);
@@ -446,4 +447,54 @@ TEST(Traverse, CwbvhKernelsRefuseWhatTheyCannotTrace) {
     v.depth = traversal_stack_size + 2;
     EXPECT_THROW(trace_cpu_cwbvh(v, rays.data(), hits.data(), n, false, false), Error);
     EXPECT_THROW(collapse_cwbvh(BvhView{}), Error);
+}
+
+// Trees deeper than the stack kernels take: both stackless kernels against brute force, the
+// bitstack in one word and in two, and stackless_afra's refusal past 130 levels.
+TEST(Traverse, StacklessKernelsTraceDeepTrees) {
+    for (int n : {40, 66, 67, 100, 130}) {
+        const Mesh m = generate_soup(n, 7 + n);
+        const HostBvh b = test::caterpillar_bvh(m);
+        ASSERT_NO_THROW(validate_bvh(b.view(), m.view()));
+        const std::vector<Ray> rays = test::random_rays(m, 800, n);
+        std::vector<Hit> ref(rays.size()), got(rays.size()), any(rays.size());
+        const int64_t nr = static_cast<int64_t>(rays.size());
+        trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
+        for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra}) {
+            SCOPED_TRACE(std::string(to_string(k)) + ", depth " + std::to_string(n));
+            trace_cpu(b.view(), rays.data(), got.data(), nr, false, k);
+            EXPECT_TRUE(test::same_closest(m, rays, ref, got));
+            trace_cpu(b.view(), rays.data(), any.data(), nr, true, k);
+            EXPECT_TRUE(test::same_occlusion(ref, any));
+        }
+    }
+    EXPECT_EQ(afra_edges_needed(66), BitStack64::capacity);
+    EXPECT_EQ(afra_edges_needed(130), BitStack128::capacity);
+    const Mesh m = generate_soup(131, 3);
+    const HostBvh b = test::caterpillar_bvh(m);
+    const std::vector<Ray> rays = test::random_rays(m, 10, 1);
+    std::vector<Hit> hits(rays.size());
+    EXPECT_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless_afra), Error);
+    EXPECT_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stack), Error);
+    EXPECT_NO_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless));
+}
+
+// The bitstack's two words behave as one 128-bit integer.
+TEST(Traverse, BitStack128ShiftsAcrossWords) {
+    BitStack128 s;
+    s.push(true);
+    for (int i = 0; i < 100; ++i) s.push(false);
+    EXPECT_FALSE(s.empty());
+    EXPECT_EQ(s.drop_done(), 100);
+    s.take_pending();
+    EXPECT_TRUE(s.empty());
+    BitStack128 t;
+    t.push(true);
+    t.push(true);
+    for (int i = 0; i < 63; ++i) t.push(false);
+    EXPECT_EQ(t.drop_done(), 63);
+    t.take_pending();
+    EXPECT_EQ(t.drop_done(), 1);
+    t.take_pending();
+    EXPECT_TRUE(t.empty());
 }

@@ -56,6 +56,40 @@ inline std::vector<Ray> random_rays(const Mesh& m, int64_t n, uint32_t seed) {
     return rays;
 }
 
+// A caterpillar tree over m's triangles (at least two): node k holds triangle k's leaf and node
+// k + 1, so the depth is the triangle count, deeper than any builder makes. For the kernels'
+// depth limits; validate_bvh accepts it.
+inline HostBvh caterpillar_bvh(const Mesh& m) {
+    const int32_t n = static_cast<int32_t>(m.triangle_count());
+    HostBvh b;
+    b.tris.resize(n);
+    std::vector<Aabb> box(n), suffix(n);
+    for (int32_t i = 0; i < n; ++i) {
+        Vec3 v0, v1, v2;
+        load_triangle(m.view(), static_cast<uint32_t>(i), v0, v1, v2);
+        b.tris[i] = {v0, i, v1, 0.0f, v2, 0.0f};
+        box[i] = merge(merge(Aabb{v0, v0}, v1), v2);
+    }
+    suffix[n - 1] = box[n - 1];
+    for (int32_t i = n - 2; i >= 0; --i) suffix[i] = merge(box[i], suffix[i + 1]);
+    b.nodes.resize(n - 1);
+    for (int32_t k = 0; k < n - 1; ++k) {
+        BvhNode& nd = b.nodes[k];
+        nd.child[0] = make_leaf_ref(k, 1);
+        nd.child[1] = k + 1 < n - 1 ? k + 1 : make_leaf_ref(n - 1, 1);
+        set_child_box(nd, 0, box[k]);
+        set_child_box(nd, 1, suffix[k + 1]);
+        nd.axis_info = split_axis_info(box[k], suffix[k + 1]);
+        nd.parent = -1;
+        if (k > 0) {  // node k is child 1 of node k - 1
+            const int32_t pa = b.nodes[k - 1].axis_info;
+            nd.parent = encode_parent(k - 1, axis_of(pa), low_child_is_1(pa));
+        }
+    }
+    b.depth = n;
+    return b;
+}
+
 // Does triangle `prim` of the mesh intersect the ray at (nearly) t?
 inline bool prim_hit_at(const Mesh& m, const Ray& r, int32_t prim, float t, float rel_tol) {
     Vec3 a, b, c;

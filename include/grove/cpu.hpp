@@ -25,7 +25,9 @@ void validate_bvh(const BvhView& bvh, const MeshView& mesh);
 // boxes per SSE register; the same closest hits as `stack` but for ulp-level ties at box faces.
 // ylitie_cwbvh: the compressed 8-wide tree's traversal (bvh.wide, else collapsed per call);
 // ylitie_cwbvh_nearest: the same tree, closest hits with children nearest first (as on the GPU).
-enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest, brute_force };
+// stackless_afra: Afra & Szirmay-Kalos's bitstack traversal (nearer child first, parent links,
+// no stack); trees of up to 130 levels.
+enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest, brute_force, stackless_afra };
 const char* to_string(CpuKernel k);
 CpuKernel parse_cpu_kernel(const std::string& s);
 

@@ -24,7 +24,7 @@ Device default_device() { return cuda_available() ? Device::cuda : Device::cpu; 
 
 std::vector<std::string> kernel_names(Device d) {
     if (d == Device::cuda) return cuda_kernel_names();
-    return {"stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest"};
+    return {"stack", "stackless_hapala", "stackless_afra", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest"};
 }
 
 namespace {

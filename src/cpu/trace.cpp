@@ -5,6 +5,7 @@
 #include "grove/cpu.hpp"
 #include "grove/error.hpp"
 #include "src/core/lbvh.hpp"
+#include "src/core/stackless_afra.hpp"
 #include "src/core/traverse.hpp"
 #include "src/cpu/parallel.hpp"
 
@@ -17,6 +18,7 @@ const char* to_string(CpuKernel k) {
         case CpuKernel::ylitie_cwbvh: return "ylitie_cwbvh";
         case CpuKernel::ylitie_cwbvh_nearest: return "ylitie_cwbvh_nearest";
         case CpuKernel::brute_force: return "brute_force";
+        case CpuKernel::stackless_afra: return "stackless_afra";
         default: return "stack";
     }
 }
@@ -26,8 +28,9 @@ CpuKernel parse_cpu_kernel(const std::string& s) {
     if (s == "stack_bvh4" || s == "bvh4") return CpuKernel::stack_bvh4;
     if (s == "ylitie_cwbvh" || s == "cwbvh") return CpuKernel::ylitie_cwbvh;
     if (s == "ylitie_cwbvh_nearest") return CpuKernel::ylitie_cwbvh_nearest;
+    if (s == "stackless_afra") return CpuKernel::stackless_afra;
     if (s == "brute" || s == "brute_force") return CpuKernel::brute_force;
-    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless_hapala, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest or brute_force)");
+    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless_hapala, stackless_afra, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest or brute_force)");
 }
 
 void validate_rays(const Ray* rays, int64_t n) {
@@ -58,6 +61,22 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
                     std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
     const DirectNodeLoader ln{bvh.nodes};
     const DirectTriLoader lt{bvh.tris};
+    if (kernel == CpuKernel::stackless_afra) {
+        const bool fits = with_afra_bits(bvh.depth, [&](auto bits) {
+            using Bits = decltype(bits);
+            cpu::for_each_index(
+                n,
+                [&](int64_t i) {
+                    hits[i] = any_hit ? trace_stackless_afra<true, Bits>(ln, lt, rays[i])
+                                      : trace_stackless_afra<false, Bits>(ln, lt, rays[i]);
+                },
+                256);
+        });
+        if (!fits)
+            throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds stackless_afra's limit of " +
+                        std::to_string(BitStack128::capacity + 2) + "; use stackless_hapala");
+        return;
+    }
     cpu::for_each_index(
         n,
         [&](int64_t i) {

@@ -1,0 +1,146 @@
+// Áfra & Szirmay-Kalos 2014 ("Stackless Multi-BVH Traversal for CPU, MIC and GPU Ray
+// Tracing"), on the binary tree: stackless traversal with a bitstack and parent links.
+//
+// Where Hapala's state machine orders children by the ray's sign on the split axis and must
+// re-test the far child after climbing back, this one visits the nearer hit child first (Aila
+// and Laine's order) and keeps one bit per level of the current path: bit k set means the far
+// child at the k-th inner edge above the current node was hit and is still to be visited.
+// Backtracking climbs to the lowest set bit through the parent links alone, then enters that
+// level's far child unless a hit found since culls it. The per-ray state is two words and a
+// node index, with no memory stack: the path length is the limit (Bits::capacity edges).
+#pragma once
+#include <cstdint>
+
+#include "src/core/traverse.hpp"
+
+namespace grove {
+
+GROVE_HD int ctz64(uint64_t x) {  // x != 0
+#if GROVE_ON_DEVICE
+    return __ffsll(static_cast<long long>(x)) - 1;
+#else
+    return __builtin_ctzll(x);
+#endif
+}
+
+// One bit per inner-to-inner edge of the current path, the newest edge in bit 0.
+struct BitStack64 {
+    static constexpr int capacity = 64;
+    uint64_t w = 0;
+    GROVE_HD bool empty() const { return w == 0; }
+    GROVE_HD void push(bool pending) { w = (w << 1) | (pending ? 1u : 0u); }
+    // Drops the edges with nothing pending below the newest pending one; returns how many.
+    GROVE_HD int drop_done() {
+        const int k = ctz64(w);
+        w >>= k;
+        return k;
+    }
+    GROVE_HD void take_pending() { w ^= 1u; }  // bit 0 is set here
+};
+
+struct BitStack128 {
+    static constexpr int capacity = 128;
+    uint64_t lo = 0, hi = 0;
+    GROVE_HD bool empty() const { return (lo | hi) == 0; }
+    GROVE_HD void push(bool pending) {
+        hi = (hi << 1) | (lo >> 63);
+        lo = (lo << 1) | (pending ? 1u : 0u);
+    }
+    GROVE_HD int drop_done() {
+        const int k = lo ? ctz64(lo) : 64 + ctz64(hi);
+        if (k >= 64) {
+            lo = hi >> (k - 64);
+            hi = 0;
+        } else if (k > 0) {
+            lo = (lo >> k) | (hi << (64 - k));
+            hi >>= k;
+        }
+        return k;
+    }
+    GROVE_HD void take_pending() { lo ^= 1u; }
+};
+
+// Inner-to-inner edges on a path of a tree of `depth` levels (root 1, leaves counted).
+GROVE_HD int afra_edges_needed(int depth) { return depth > 2 ? depth - 2 : 0; }
+
+template <bool AnyHit, class Bits, class NodeLoader, class TriLoader>
+GROVE_HD Hit trace_stackless_afra(const NodeLoader& load_node, const TriLoader& load_tri, Ray ray) {
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    Hit hit = miss_hit(ray);
+    Bits bits;
+    int32_t cur = 0;
+    BvhNode n = load_node(0);
+    for (;;) {
+        float t0, t1;
+        const int mask = test_children(n, bpre, ray.tmin, hit.t, t0, t1);
+        // Leaves at once, nearer first; the nearer inner child next, the other one flagged.
+        int32_t next = 0;
+        int inner = 0;
+        if (mask != 0) {
+            const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
+            const int32_t a = first0 ? n.child[0] : n.child[1];
+            const int32_t b = first0 ? n.child[1] : n.child[0];
+            if (is_leaf_ref(a)) {
+                if (intersect_leaf<AnyHit>(a, load_tri, ray, tpre, hit) && AnyHit) return hit;
+            } else {
+                next = a;
+                inner = 1;
+            }
+            if (mask == 3) {
+                if (is_leaf_ref(b)) {
+                    if (intersect_leaf<AnyHit>(b, load_tri, ray, tpre, hit) && AnyHit) return hit;
+                } else if (inner) {
+                    inner = 2;
+                } else {
+                    next = b;
+                    inner = 1;
+                }
+            }
+        }
+        if (inner) {
+            bits.push(inner == 2);
+            cur = next;
+            n = load_node(cur);
+            continue;
+        }
+        // Backtrack. Invariant: `up` is cur's parent link.
+        int32_t up = n.parent;
+        for (;;) {
+            if (bits.empty()) return hit;
+            for (int k = bits.drop_done(); k > 0; --k) {
+                cur = parent_index(up);
+                up = load_node(cur).parent;
+            }
+            // cur's sibling is the pending child of cur's parent.
+            bits.take_pending();
+            const BvhNode p = load_node(parent_index(up));
+            const int side = p.child[0] == cur ? 1 : 0;
+            if (!AnyHit) {  // any hit ends at its first hit, so nothing was culled since
+                float s0, s1;
+                const int m = test_children(p, bpre, ray.tmin, hit.t, s0, s1);
+                if (!((m >> side) & 1)) continue;  // beyond the hit found since it was flagged
+            }
+            cur = side ? p.child[1] : p.child[0];  // no runtime index: keeps p in registers
+            break;
+        }
+        n = load_node(cur);
+    }
+}
+
+// The narrowest bitstack for a tree's depth, or false when even 128 edges are too few.
+template <class F>
+bool with_afra_bits(int depth, F&& f) {
+    const int e = afra_edges_needed(depth);
+    if (e <= BitStack64::capacity) {
+        f(BitStack64{});
+        return true;
+    }
+    if (e <= BitStack128::capacity) {
+        f(BitStack128{});
+        return true;
+    }
+    return false;
+}
+
+}  // namespace grove
