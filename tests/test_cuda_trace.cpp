@@ -135,6 +135,39 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
         }
 }
 
+// Trees deeper than the stack kernels take (caterpillars): the stackless kernels trace them,
+// stackless_afra* with a one- or two-word bitstack and a refusal past 130 levels.
+TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
+    REQUIRE_GPU();
+    for (int levels : {66, 67, 130, 131}) {
+        const Mesh m = generate_soup(levels, 40 + levels);
+        const HostBvh b = test::caterpillar_bvh(m);
+        const std::vector<Ray> rays = test::random_rays(m, 4000, levels);
+        std::vector<Hit> ref(rays.size());
+        const int64_t n = static_cast<int64_t>(rays.size());
+        trace_brute_force(m.view(), rays.data(), ref.data(), n, false);
+        cuda::DeviceBvh d;
+        d.upload(b);
+        cuda::DeviceBuffer dr, dh;
+        upload(dr, rays);
+        dh.reserve(sizeof(Hit) * rays.size());
+        for (const char* k : {"stackless_np", "stackless_df", "stackless_afra", "stackless_afra_df"}) {
+            SCOPED_TRACE(std::string(k) + ", depth " + std::to_string(levels));
+            const bool afra = std::string(k).rfind("stackless_afra", 0) == 0;
+            if (afra && levels > 130) {
+                EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, false, k), Error);
+                continue;
+            }
+            for (bool any_hit : {false, true}) {
+                cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, any_hit, k);
+                const std::vector<Hit> got = download<Hit>(dh, n);
+                if (any_hit) EXPECT_TRUE(test::same_occlusion(ref, got));
+                else EXPECT_TRUE(test::same_closest(m, rays.data(), ref.data(), got.data(), n, 2e-5f, 1e-4f));
+            }
+        }
+    }
+}
+
 // The persistent and dynamic-fetch kernels take work from a global counter: traces on two
 // streams at once (two BVHs, with textures for the T/TE kernels) must not share one.
 TEST(CudaTrace, ConcurrentStreams) {

@@ -63,69 +63,80 @@ struct BitStack128 {
 // Inner-to-inner edges on a path of a tree of `depth` levels (root 1, leaves counted).
 GROVE_HD int afra_edges_needed(int depth) { return depth > 2 ? depth - 2 : 0; }
 
+template <class Bits>
+struct AfraCursor {
+    Bits bits;
+    int32_t node = 0;  // the next node to visit
+};
+
+// One node: test its children, intersect the hit leaves (nearer first), then descend to the
+// nearer hit inner child (flagging the other) or backtrack to the next pending one. Returns
+// false when the ray is done.
+template <bool AnyHit, class Bits, class NodeLoader, class TriLoader>
+GROVE_HD bool stackless_afra_step(AfraCursor<Bits>& c, const NodeLoader& load_node, const TriLoader& load_tri,
+                                  const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre, Hit& hit) {
+    const BvhNode n = load_node(c.node);
+    float t0, t1;
+    const int mask = test_children(n, bpre, ray.tmin, hit.t, t0, t1);
+    int32_t next = 0;
+    int inner = 0;
+    if (mask != 0) {
+        const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
+        const int32_t a = first0 ? n.child[0] : n.child[1];
+        const int32_t b = first0 ? n.child[1] : n.child[0];
+        if (is_leaf_ref(a)) {
+            if (intersect_leaf<AnyHit>(a, load_tri, ray, tpre, hit) && AnyHit) return false;
+        } else {
+            next = a;
+            inner = 1;
+        }
+        if (mask == 3) {
+            if (is_leaf_ref(b)) {
+                if (intersect_leaf<AnyHit>(b, load_tri, ray, tpre, hit) && AnyHit) return false;
+            } else if (inner) {
+                inner = 2;
+            } else {
+                next = b;
+                inner = 1;
+            }
+        }
+    }
+    if (inner) {
+        c.bits.push(inner == 2);
+        c.node = next;
+        return true;
+    }
+    // Backtrack. Invariant: `up` is c.node's parent link.
+    int32_t cur = c.node, up = n.parent;
+    for (;;) {
+        if (c.bits.empty()) return false;
+        for (int k = c.bits.drop_done(); k > 0; --k) {
+            cur = parent_index(up);
+            up = load_node(cur).parent;
+        }
+        // cur's sibling is the pending child of cur's parent.
+        c.bits.take_pending();
+        const BvhNode p = load_node(parent_index(up));
+        const int side = p.child[0] == cur ? 1 : 0;
+        if (!AnyHit) {  // any hit ends at its first hit, so nothing was culled since
+            float s0, s1;
+            const int m = test_children(p, bpre, ray.tmin, hit.t, s0, s1);
+            if (!((m >> side) & 1)) continue;  // beyond the hit found since it was flagged
+        }
+        c.node = side ? p.child[1] : p.child[0];  // no runtime index: keeps p in registers
+        return true;
+    }
+}
+
 template <bool AnyHit, class Bits, class NodeLoader, class TriLoader>
 GROVE_HD Hit trace_stackless_afra(const NodeLoader& load_node, const TriLoader& load_tri, Ray ray) {
     const RayBoxPre bpre = make_ray_box_pre(ray);
     const RayTriPre tpre = make_ray_tri_pre(ray);
     Hit hit = miss_hit(ray);
-    Bits bits;
-    int32_t cur = 0;
-    BvhNode n = load_node(0);
-    for (;;) {
-        float t0, t1;
-        const int mask = test_children(n, bpre, ray.tmin, hit.t, t0, t1);
-        // Leaves at once, nearer first; the nearer inner child next, the other one flagged.
-        int32_t next = 0;
-        int inner = 0;
-        if (mask != 0) {
-            const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
-            const int32_t a = first0 ? n.child[0] : n.child[1];
-            const int32_t b = first0 ? n.child[1] : n.child[0];
-            if (is_leaf_ref(a)) {
-                if (intersect_leaf<AnyHit>(a, load_tri, ray, tpre, hit) && AnyHit) return hit;
-            } else {
-                next = a;
-                inner = 1;
-            }
-            if (mask == 3) {
-                if (is_leaf_ref(b)) {
-                    if (intersect_leaf<AnyHit>(b, load_tri, ray, tpre, hit) && AnyHit) return hit;
-                } else if (inner) {
-                    inner = 2;
-                } else {
-                    next = b;
-                    inner = 1;
-                }
-            }
-        }
-        if (inner) {
-            bits.push(inner == 2);
-            cur = next;
-            n = load_node(cur);
-            continue;
-        }
-        // Backtrack. Invariant: `up` is cur's parent link.
-        int32_t up = n.parent;
-        for (;;) {
-            if (bits.empty()) return hit;
-            for (int k = bits.drop_done(); k > 0; --k) {
-                cur = parent_index(up);
-                up = load_node(cur).parent;
-            }
-            // cur's sibling is the pending child of cur's parent.
-            bits.take_pending();
-            const BvhNode p = load_node(parent_index(up));
-            const int side = p.child[0] == cur ? 1 : 0;
-            if (!AnyHit) {  // any hit ends at its first hit, so nothing was culled since
-                float s0, s1;
-                const int m = test_children(p, bpre, ray.tmin, hit.t, s0, s1);
-                if (!((m >> side) & 1)) continue;  // beyond the hit found since it was flagged
-            }
-            cur = side ? p.child[1] : p.child[0];  // no runtime index: keeps p in registers
-            break;
-        }
-        n = load_node(cur);
+    AfraCursor<Bits> c;
+    while (stackless_afra_step<AnyHit>(c, load_node, load_tri, ray, bpre, tpre, hit)) {
     }
+    return hit;
 }
 
 // The narrowest bitstack for a tree's depth, or false when even 128 edges are too few.

@@ -16,6 +16,7 @@ const KernelList& kernel_registry() {
         register_aila_kernels(k);
         register_hapala_kernels(k);
         register_ylitie_kernels(k);
+        register_afra_kernels(k);
         return k;
     }();
     return r;

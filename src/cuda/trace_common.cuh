@@ -43,6 +43,7 @@ void register_core_kernels(KernelList& out);
 void register_aila_kernels(KernelList& out);    // trace_aila.cu
 void register_hapala_kernels(KernelList& out);  // trace_hapala.cu
 void register_ylitie_kernels(KernelList& out);  // trace_ylitie.cu
+void register_afra_kernels(KernelList& out);    // trace_afra.cu
 
 // Read-only loads through the non-coherent path, as four / three 16-byte loads.
 struct LdgNodeLoader {

@@ -1,0 +1,118 @@
+// Áfra & Szirmay-Kalos 2014 ("Stackless Multi-BVH Traversal for CPU, MIC and GPU Ray
+// Tracing"), binary tree: the bitstack traversal of src/core/stackless_afra.hpp on the GPU.
+//
+//   stackless_afra     one thread per ray (grid-stride), the core body.
+//   stackless_afra_df  persistent + dynamic fetch: the warp steps node by node while at least
+//                      kFetchThreshold lanes hold a ray; below that, the empty lanes take new
+//                      rays (Aila & Laine's dynamic fetch on the stackless body).
+//
+// The state is a 64- or 128-bit bitstack (chosen by the tree's depth) and a node index: no
+// local-memory stack. Under ITS: every vote is over the full warp from warp-uniform control
+// flow with an explicit predicate ("holds a ray"), as in trace_aila.cu; no shared memory.
+#include <string>
+
+#include "grove/error.hpp"
+#include "src/core/stackless_afra.hpp"
+#include "src/cuda/trace_common.cuh"
+#include "src/cuda/warp_launch.cuh"
+
+namespace grove::cuda {
+namespace {
+
+constexpr unsigned kFull = warp::full_mask;
+constexpr int kFetchThreshold = 20;  // as aila_dynamic_fetch
+
+struct KParams {
+    BvhView bvh;
+    const Ray* rays;
+    Hit* hits;
+    int n;
+    int* counter;
+};
+
+template <bool AnyHit, class Bits>
+__global__ void __launch_bounds__(warp::max_block) stackless_afra_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    const int stride = gridDim.x * blockDim.x;
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
+        store_hit(p.hits, i, trace_stackless_afra<AnyHit, Bits>(ln, lt, load_ray(p.rays, i)));
+}
+
+template <bool AnyHit, class Bits>
+__global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    Ray ray{};
+    RayBoxPre bpre{};
+    RayTriPre tpre{};
+    Hit hit{};
+    AfraCursor<Bits> c;
+    int ray_index = -1;      // the lane's ray, -1 = none
+    bool exhausted = false;  // warp-uniform: the counter has passed n
+    for (;;) {
+        const unsigned busy = __ballot_sync(kFull, ray_index >= 0);
+        if (!exhausted && __popc(busy) < kFetchThreshold) {
+            const int i = warp::fetch_into_empty_lanes(p.counter, p.n, busy, exhausted);
+            if (i >= 0) {
+                ray_index = i;
+                ray = load_ray(p.rays, i);
+                bpre = make_ray_box_pre(ray);
+                tpre = make_ray_tri_pre(ray);
+                hit = miss_hit(ray);
+                c = AfraCursor<Bits>{};
+            }
+        }
+        // Ends once no lane holds a ray; the counter has then passed n (an empty warp that is
+        // not exhausted always fetches, and lane 0 gets a ray unless base >= n).
+        if (!__any_sync(kFull, ray_index >= 0)) break;
+        // Node steps until too few lanes are left (all of them once nothing is left to fetch).
+        for (;;) {
+            if (ray_index >= 0 && !stackless_afra_step<AnyHit>(c, ln, lt, ray, bpre, tpre, hit)) {
+                store_hit(p.hits, ray_index, hit);
+                ray_index = -1;
+            }
+            const int live = __popc(__ballot_sync(kFull, ray_index >= 0));
+            if (live == 0 || (!exhausted && live < kFetchThreshold)) break;
+        }
+    }
+}
+
+using KernelFn = void (*)(KParams);
+
+template <class Bits>
+struct OnePerRay {
+    static constexpr const char* name = "stackless_afra";
+    static constexpr bool persistent = false;
+    template <bool A>
+    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits>;
+};
+template <class Bits>
+struct DynamicFetch {
+    static constexpr const char* name = "stackless_afra_df";
+    static constexpr bool persistent = true;
+    template <bool A>
+    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits>;
+};
+
+// The narrowest bitstack for the tree's depth.
+template <template <class> class Tag>
+TraceLaunch launch(const TraceArgs& a) {
+    const auto make = [&](int64_t off, int n, int* counter) {
+        return KParams{a.bvh, a.rays + off, a.hits + off, n, counter};
+    };
+    const int edges = afra_edges_needed(a.bvh.depth);
+    if (edges <= BitStack64::capacity) return warp::launch_chunked<Tag<BitStack64>>(a, make);
+    if (edges <= BitStack128::capacity) return warp::launch_chunked<Tag<BitStack128>>(a, make);
+    throw Error("BVH depth " + std::to_string(a.bvh.depth) + " exceeds " + Tag<BitStack64>::name + "'s limit of " +
+                std::to_string(BitStack128::capacity + 2) + "; use a Hapala stackless kernel");
+}
+
+}  // namespace
+
+void register_afra_kernels(KernelList& out) {
+    out.push_back({OnePerRay<BitStack64>::name, launch<OnePerRay>, false, false});
+    out.push_back({DynamicFetch<BitStack64>::name, launch<DynamicFetch>, false, false});
+}
+
+}  // namespace grove::cuda
