@@ -63,10 +63,16 @@ struct BitStack128 {
 // Inner-to-inner edges on a path of a tree of `depth` levels (root 1, leaves counted).
 GROVE_HD int afra_edges_needed(int depth) { return depth > 2 ? depth - 2 : 0; }
 
+// `last` caches the most recently flagged child (its index, entry distance and parent link)
+// while it is still pending: it is then the lowest set bit's, so backtracking to it needs no
+// climb and no reload. One entry, not a stack: an older flag is found through the parent links.
 template <class Bits>
 struct AfraCursor {
     Bits bits;
-    int32_t node = 0;  // the next node to visit
+    int32_t node = 0;   // the next node to visit
+    int32_t last = -1;  // -1: none cached
+    int32_t last_up = 0;
+    float last_t = 0.0f;
 };
 
 // One node: test its children, intersect the hit leaves (nearer first), then descend to the
@@ -93,8 +99,11 @@ GROVE_HD bool stackless_afra_step(AfraCursor<Bits>& c, const NodeLoader& load_no
         if (mask == 3) {
             if (is_leaf_ref(b)) {
                 if (intersect_leaf<AnyHit>(b, load_tri, ray, tpre, hit) && AnyHit) return false;
-            } else if (inner) {
+            } else if (inner) {  // b is flagged, and cached; it is child (first0 ? 1 : 0)
                 inner = 2;
+                c.last = b;
+                c.last_t = first0 ? t1 : t0;
+                c.last_up = encode_parent(c.node, axis_of(n.axis_info), low_child_is_1(n.axis_info) == first0);
             } else {
                 next = b;
                 inner = 1;
@@ -110,6 +119,16 @@ GROVE_HD bool stackless_afra_step(AfraCursor<Bits>& c, const NodeLoader& load_no
     int32_t cur = c.node, up = n.parent;
     for (;;) {
         if (c.bits.empty()) return false;
+        if (c.last >= 0) {  // the cached flag is the lowest set bit
+            c.bits.drop_done();
+            c.bits.take_pending();
+            cur = c.last;
+            up = c.last_up;
+            c.last = -1;
+            if (!AnyHit && c.last_t > hit.t) continue;  // the box test's verdict with the hit found since
+            c.node = cur;
+            return true;
+        }
         for (int k = c.bits.drop_done(); k > 0; --k) {
             cur = parent_index(up);
             up = load_node(cur).parent;
