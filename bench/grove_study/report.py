@@ -665,6 +665,42 @@ def speedup_table(data: Data) -> str:
     return table(headers, rows)
 
 
+def family_table(data: Data) -> str:
+    """Per scene, ray type, mode and tree: the best kernel of each family and the best stackless (and wide)
+    over the best stack kernel, with a 95% bootstrap CI (the traversal issue's 0.85 target)."""
+    groups: dict[tuple, dict[str, dict]] = defaultdict(dict)
+    for r in dedupe(data.grove_traces(), trace_key).values():
+        fam = kernel_family(r["kernel"])
+        g = groups[(r["_device"], r["scene"], r["ray_type"], r["mode"], r.get("builder", ""), r.get("width"),
+                    r.get("height"), r.get("samples"))]
+        if fam not in g or r["mrays_per_s"]["median"] > g[fam]["mrays_per_s"]["median"]:
+            g[fam] = r
+    rows = []
+    for (dev, scene, rt, mode, tree, *_), best in groups.items():
+        if "stack" not in best or not ({"stackless", "wide"} & best.keys()):
+            continue
+        base = best["stack"]
+        cells = ([dev] if data.multi_device else []) + [scene, rt, mode, tree]
+        row = "".join(td(c) for c in cells)
+        row += td(f"{base['kernel']} {fmt_num(base['mrays_per_s']['median'])}")
+        for fam in ("stackless", "wide"):
+            r = best.get(fam)
+            if r is None:
+                row += td("–") + td("–")
+                continue
+            ratio, lo, hi = stats.bootstrap_ratio_ci(r["mrays_per_s"]["samples"], base["mrays_per_s"]["samples"])
+            sig = "faster" if lo > 1 else ("slower" if hi < 1 else "")
+            row += td(f"{r['kernel']} {fmt_num(r['mrays_per_s']['median'])}")
+            row += td(f"{ratio:.3f} [{lo:.3f}, {hi:.3f}]", f"num {sig}")
+        rows.append(f"<tr>{row}</tr>")
+    if not rows:
+        return ""
+    headers = (["device"] if data.multi_device else []) + [
+        "scene", "rays", "mode", "tree", "best stack (Mrays/s)", "best stackless (Mrays/s)",
+        "stackless / stack [95% bootstrap CI]", "best wide (Mrays/s)", "wide / stack [95% bootstrap CI]"]
+    return table(headers, rows)
+
+
 def peers_table(data: Data) -> str:
     rows = []
     for r in data.traces:
@@ -735,6 +771,7 @@ def write_index(data: Data, out: Path, figures: list, title: str) -> None:
                      f"<figcaption><b>{html.escape(n)}</b>: {html.escape(cap)}</figcaption></figure>")
     for heading, body in (("Builds", build_table(data)), ("Traversal", trace_table(data)),
                           ("Kernel speed-ups over the first kernel of each group", speedup_table(data)),
+                          ("Best kernel of each family against the best stack kernel", family_table(data)),
                           ("Peers", peers_table(data)),
                           ("Python package against peer packages", python_peers_table(data))):
         if body:

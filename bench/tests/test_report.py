@@ -72,7 +72,8 @@ def test_index_lists_figures_and_tables(made):
     index = (out / "index.html").read_text()
     for name, _ in figures:
         assert f"src='{name}'" in index
-    for heading in ("Builds", "Traversal", "Kernel speed-ups", "Peers", "Shapiro p", "bootstrap CI"):
+    for heading in ("Builds", "Traversal", "Kernel speed-ups", "Peers", "Shapiro p", "bootstrap CI",
+                    "Best kernel of each family", "stackless / stack"):
         assert heading in index, heading
     assert "stackless_hapala" in index and "over" in index
 
