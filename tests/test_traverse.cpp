@@ -498,3 +498,36 @@ TEST(Traverse, BitStack128ShiftsAcrossWords) {
     t.take_pending();
     EXPECT_TRUE(t.empty());
 }
+
+// The flag cache only saves climbs: every size gives the reference's hits.
+template <int Cached>
+void check_afra_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref) {
+    SCOPED_TRACE("cache " + std::to_string(Cached) + " on " + m.name + ", depth " + std::to_string(b.depth));
+    const DirectNodeLoader ln{b.nodes.data()};
+    const DirectTriLoader lt{b.tris.data()};
+    std::vector<Hit> got(rays.size()), any(rays.size());
+    for (size_t i = 0; i < rays.size(); ++i) {
+        got[i] = trace_stackless_afra<false, BitStack128, Cached>(ln, lt, rays[i]);
+        any[i] = trace_stackless_afra<true, BitStack128, Cached>(ln, lt, rays[i]);
+    }
+    EXPECT_TRUE(test::same_closest(m, rays, ref, got));
+    EXPECT_TRUE(test::same_occlusion(ref, any));
+}
+
+TEST(Traverse, StacklessAfraCacheSizesAgree) {
+    BuildConfig sah;
+    sah.builder = Builder::sah;
+    const Mesh soup = generate_soup(3000, 11), hair = generate_from_spec("hairball:3000:12"), cat = generate_soup(90, 13);
+    const std::vector<std::pair<const Mesh*, HostBvh>> cases = {
+        {&soup, build_bvh_cpu(soup.view())}, {&soup, build_bvh_cpu(soup.view(), sah)},
+        {&hair, build_bvh_cpu(hair.view(), sah)}, {&cat, test::caterpillar_bvh(cat)}};
+    for (const auto& [m, b] : cases) {
+        const std::vector<Ray> rays = test::random_rays(*m, 3000, 5);
+        std::vector<Hit> ref(rays.size());
+        trace_brute_force(m->view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
+        check_afra_cache<0>(*m, b, rays, ref);
+        check_afra_cache<1>(*m, b, rays, ref);
+        check_afra_cache<2>(*m, b, rays, ref);
+        check_afra_cache<3>(*m, b, rays, ref);
+    }
+}
