@@ -139,9 +139,12 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
 // stackless_afra* with a one- or two-word bitstack and a refusal past 130 levels.
 TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
     REQUIRE_GPU();
-    for (int levels : {66, 67, 130, 131}) {
-        const Mesh m = generate_soup(levels, 40 + levels);
-        const HostBvh b = test::caterpillar_bvh(m);
+    for (int levels : {66, 67, 130, 131, -66, -67, -130}) {  // negative: a comb (flags in both words)
+        const bool comb = levels < 0;
+        levels = std::abs(levels);
+        const Mesh m = generate_soup(comb ? 2 * (levels - 1) : levels, 40 + levels);
+        const HostBvh b = comb ? test::comb_bvh(m) : test::caterpillar_bvh(m);
+        ASSERT_EQ(b.depth, levels);
         const std::vector<Ray> rays = test::random_rays(m, 4000, levels);
         std::vector<Hit> ref(rays.size());
         const int64_t n = static_cast<int64_t>(rays.size());
@@ -152,7 +155,7 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
         upload(dr, rays);
         dh.reserve(sizeof(Hit) * rays.size());
         for (const char* k : {"stackless_np", "stackless_df", "stackless_afra", "stackless_afra_df"}) {
-            SCOPED_TRACE(std::string(k) + ", depth " + std::to_string(levels));
+            SCOPED_TRACE(std::string(k) + (comb ? ", comb" : ", caterpillar") + " of depth " + std::to_string(levels));
             const bool afra = std::string(k).rfind("stackless_afra", 0) == 0;
             if (afra && levels > 130) {
                 EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, false, k), Error);

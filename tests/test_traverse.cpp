@@ -468,6 +468,24 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
             EXPECT_TRUE(test::same_occlusion(ref, any));
         }
     }
+    // Combs: both children inner at every level, so flags fill both words of the bitstack.
+    for (int levels : {40, 66, 67, 129, 130}) {
+        const Mesh m = generate_soup(2 * (levels - 1), 70 + levels);
+        const HostBvh b = test::comb_bvh(m);
+        ASSERT_EQ(b.depth, levels);
+        ASSERT_NO_THROW(validate_bvh(b.view(), m.view()));
+        const std::vector<Ray> rays = test::random_rays(m, 1500, levels);
+        std::vector<Hit> ref(rays.size()), got(rays.size()), any(rays.size());
+        const int64_t nr = static_cast<int64_t>(rays.size());
+        trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
+        for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra}) {
+            SCOPED_TRACE(std::string(to_string(k)) + ", comb of depth " + std::to_string(levels));
+            trace_cpu(b.view(), rays.data(), got.data(), nr, false, k);
+            EXPECT_TRUE(test::same_closest(m, rays, ref, got));
+            trace_cpu(b.view(), rays.data(), any.data(), nr, true, k);
+            EXPECT_TRUE(test::same_occlusion(ref, any));
+        }
+    }
     EXPECT_EQ(afra_edges_needed(66), BitStack64::capacity);
     EXPECT_EQ(afra_edges_needed(130), BitStack128::capacity);
     const Mesh m = generate_soup(131, 3);
@@ -520,7 +538,7 @@ TEST(Traverse, StacklessAfraCacheSizesAgree) {
     const Mesh soup = generate_soup(3000, 11), hair = generate_from_spec("hairball:3000:12"), cat = generate_soup(90, 13);
     const std::vector<std::pair<const Mesh*, HostBvh>> cases = {
         {&soup, build_bvh_cpu(soup.view())}, {&soup, build_bvh_cpu(soup.view(), sah)},
-        {&hair, build_bvh_cpu(hair.view(), sah)}, {&cat, test::caterpillar_bvh(cat)}};
+        {&hair, build_bvh_cpu(hair.view(), sah)}, {&cat, test::caterpillar_bvh(cat)}, {&cat, test::comb_bvh(cat)}};
     for (const auto& [m, b] : cases) {
         const std::vector<Ray> rays = test::random_rays(*m, 3000, 5);
         std::vector<Hit> ref(rays.size());

@@ -90,6 +90,57 @@ inline HostBvh caterpillar_bvh(const Mesh& m) {
     return b;
 }
 
+// A comb over m's triangles (an even count, at least four): node k of the spine holds a twig
+// (an inner node with two one-triangle leaves) and spine node k + 1; the last spine node holds
+// two twigs. Both children of every spine node are inner, so deep rays flag pending children
+// all the way down (the caterpillar flags none). Depth: triangles / 2 + 1.
+inline HostBvh comb_bvh(const Mesh& m) {
+    const int32_t n = static_cast<int32_t>(m.triangle_count()), twigs = n / 2, spine = twigs - 1;
+    HostBvh b;
+    b.tris.resize(n);
+    std::vector<Aabb> box(n);
+    for (int32_t i = 0; i < n; ++i) {
+        Vec3 v0, v1, v2;
+        load_triangle(m.view(), static_cast<uint32_t>(i), v0, v1, v2);
+        b.tris[i] = {v0, i, v1, 0.0f, v2, 0.0f};
+        box[i] = merge(merge(Aabb{v0, v0}, v1), v2);
+    }
+    std::vector<Aabb> twig(twigs), suffix(twigs);
+    for (int32_t j = 0; j < twigs; ++j) twig[j] = merge(box[2 * j], box[2 * j + 1]);
+    suffix[twigs - 1] = twig[twigs - 1];
+    for (int32_t j = twigs - 2; j >= 0; --j) suffix[j] = merge(twig[j], suffix[j + 1]);
+    // Spine node k at index k, twig j at index spine + j.
+    b.nodes.resize(spine + twigs);
+    auto link = [&](int32_t child, int32_t parent, int side) {
+        const int32_t pa = b.nodes[parent].axis_info;
+        b.nodes[child].parent = encode_parent(parent, axis_of(pa), low_child_is_1(pa) == (side == 1));
+    };
+    for (int32_t j = 0; j < twigs; ++j) {
+        BvhNode& t = b.nodes[spine + j];
+        t.child[0] = make_leaf_ref(2 * j, 1);
+        t.child[1] = make_leaf_ref(2 * j + 1, 1);
+        set_child_box(t, 0, box[2 * j]);
+        set_child_box(t, 1, box[2 * j + 1]);
+        t.axis_info = split_axis_info(box[2 * j], box[2 * j + 1]);
+    }
+    for (int32_t k = 0; k < spine; ++k) {
+        BvhNode& nd = b.nodes[k];
+        const bool last = k + 1 == spine;
+        nd.child[0] = spine + k;
+        nd.child[1] = last ? spine + k + 1 : k + 1;
+        set_child_box(nd, 0, twig[k]);
+        set_child_box(nd, 1, suffix[k + 1]);
+        nd.axis_info = split_axis_info(twig[k], suffix[k + 1]);
+    }
+    b.nodes[0].parent = -1;
+    for (int32_t k = 0; k < spine; ++k) {
+        link(spine + k, k, 0);
+        link(k + 1 == spine ? spine + k + 1 : k + 1, k, 1);
+    }
+    b.depth = twigs + 1;
+    return b;
+}
+
 // Does triangle `prim` of the mesh intersect the ray at (nearly) t?
 inline bool prim_hit_at(const Mesh& m, const Ray& r, int32_t prim, float t, float rel_tol) {
     Vec3 a, b, c;

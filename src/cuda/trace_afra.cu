@@ -6,8 +6,8 @@
 //                      kFetchThreshold lanes hold a ray; below that, the empty lanes take new
 //                      rays (Aila & Laine's dynamic fetch on the stackless body).
 //
-// The state is a 64- or 128-bit bitstack (chosen by the tree's depth), a node index and the
-// one cached flag (AfraCursor): no local-memory stack. Under ITS: every vote is over the full warp from warp-uniform control
+// The state is a 64- or 128-bit bitstack (chosen by the tree's depth), a node index and a
+// two-entry register cache of pending flags (AfraCursor): no local-memory stack. Under ITS: every vote is over the full warp from warp-uniform control
 // flow with an explicit predicate ("holds a ray"), as in trace_aila.cu; no shared memory.
 #include <string>
 
