@@ -16,7 +16,8 @@
 namespace grove {
 
 // The deepest tree a fixed-size traversal stack can hold. Builders report depth, and the
-// stack kernels refuse deeper trees (the stackless ones have no limit).
+// stack kernels refuse deeper trees (Hapala's stackless ones have no limit; Afra's bitstack
+// takes 130 levels).
 constexpr int traversal_stack_size = 64;
 
 // Plain loads; the GPU kernels pass their own loaders (__ldg, texture objects).
