@@ -452,39 +452,29 @@ TEST(Traverse, CwbvhKernelsRefuseWhatTheyCannotTrace) {
 // Trees deeper than the stack kernels take: both stackless kernels against brute force, the
 // bitstack in one word and in two, and stackless_afra's refusal past 130 levels.
 TEST(Traverse, StacklessKernelsTraceDeepTrees) {
-    for (int n : {40, 66, 67, 100, 130}) {
-        const Mesh m = generate_soup(n, 7 + n);
-        const HostBvh b = test::caterpillar_bvh(m);
+    auto check = [](const Mesh& m, const HostBvh& b, int levels, int nrays, const std::string& shape) {
+        ASSERT_EQ(b.depth, levels);
         ASSERT_NO_THROW(validate_bvh(b.view(), m.view()));
-        const std::vector<Ray> rays = test::random_rays(m, 800, n);
+        const std::vector<Ray> rays = test::random_rays(m, nrays, levels);
         std::vector<Hit> ref(rays.size()), got(rays.size()), any(rays.size());
         const int64_t nr = static_cast<int64_t>(rays.size());
         trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
         for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra}) {
-            SCOPED_TRACE(std::string(to_string(k)) + ", depth " + std::to_string(n));
+            SCOPED_TRACE(std::string(to_string(k)) + ", " + shape + " of depth " + std::to_string(levels));
             trace_cpu(b.view(), rays.data(), got.data(), nr, false, k);
             EXPECT_TRUE(test::same_closest(m, rays, ref, got));
             trace_cpu(b.view(), rays.data(), any.data(), nr, true, k);
             EXPECT_TRUE(test::same_occlusion(ref, any));
         }
+    };
+    for (int n : {40, 66, 67, 100, 130}) {
+        const Mesh m = generate_soup(n, 7 + n);
+        check(m, test::caterpillar_bvh(m), n, 800, "caterpillar");
     }
     // Combs: both children inner at every level, so flags fill both words of the bitstack.
     for (int levels : {40, 66, 67, 129, 130}) {
         const Mesh m = generate_soup(2 * (levels - 1), 70 + levels);
-        const HostBvh b = test::comb_bvh(m);
-        ASSERT_EQ(b.depth, levels);
-        ASSERT_NO_THROW(validate_bvh(b.view(), m.view()));
-        const std::vector<Ray> rays = test::random_rays(m, 1500, levels);
-        std::vector<Hit> ref(rays.size()), got(rays.size()), any(rays.size());
-        const int64_t nr = static_cast<int64_t>(rays.size());
-        trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
-        for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra}) {
-            SCOPED_TRACE(std::string(to_string(k)) + ", comb of depth " + std::to_string(levels));
-            trace_cpu(b.view(), rays.data(), got.data(), nr, false, k);
-            EXPECT_TRUE(test::same_closest(m, rays, ref, got));
-            trace_cpu(b.view(), rays.data(), any.data(), nr, true, k);
-            EXPECT_TRUE(test::same_occlusion(ref, any));
-        }
+        check(m, test::comb_bvh(m), levels, 1500, "comb");
     }
     EXPECT_EQ(afra_edges_needed(66), BitStack64::capacity);
     EXPECT_EQ(afra_edges_needed(130), BitStack128::capacity);

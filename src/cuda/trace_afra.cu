@@ -20,7 +20,7 @@ namespace grove::cuda {
 namespace {
 
 constexpr unsigned kFull = warp::full_mask;
-constexpr int kFetchThreshold = 20;  // as aila_dynamic_fetch
+constexpr int kFetchThreshold = warp::fetch_threshold;
 
 struct KParams {
     BvhView bvh;
@@ -51,17 +51,12 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KPar
     int ray_index = -1;      // the lane's ray, -1 = none
     bool exhausted = false;  // warp-uniform: the counter has passed n
     for (;;) {
-        const unsigned busy = __ballot_sync(kFull, ray_index >= 0);
-        if (!exhausted && __popc(busy) < kFetchThreshold) {
-            const int i = warp::fetch_into_empty_lanes(p.counter, p.n, busy, exhausted);
-            if (i >= 0) {
-                ray_index = i;
-                ray = load_ray(p.rays, i);
-                bpre = make_ray_box_pre(ray);
-                tpre = make_ray_tri_pre(ray);
-                hit = miss_hit(ray);
-                c = AfraCursor<Bits>{};
-            }
+        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
+            ray = load_ray(p.rays, ray_index);
+            bpre = make_ray_box_pre(ray);
+            tpre = make_ray_tri_pre(ray);
+            hit = miss_hit(ray);
+            c = AfraCursor<Bits>{};
         }
         // Ends once no lane holds a ray; the counter has then passed n (an empty warp that is
         // not exhausted always fetches, and lane 0 gets a ray unless base >= n).

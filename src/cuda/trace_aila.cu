@@ -53,7 +53,7 @@ using warp::lane_id;
 
 constexpr unsigned kFull = warp::full_mask;
 constexpr int kBlock = warp::max_block;  // __launch_bounds__
-constexpr int kFetchThreshold = 20;   // dynamic fetch below this many busy lanes (Aila: 20)
+constexpr int kFetchThreshold = warp::fetch_threshold;
 constexpr int32_t kSentinel = 0x7fffffff;  // bottom of the stack / terminated
 constexpr int kStackEntries = traversal_stack_size + 1;  // + the sentinel slot
 
@@ -214,16 +214,11 @@ __global__ void __launch_bounds__(kBlock) aila_dynamic_fetch_kernel(KParams p) {
     int sp = 0;
     bool exhausted = false;  // warp-uniform: the counter has passed n
     for (;;) {
-        const unsigned busy = __ballot_sync(kFull, ray_index >= 0);
-        if (!exhausted && __popc(busy) < kFetchThreshold) {
-            const int i = warp::fetch_into_empty_lanes(p.counter, p.n, busy, exhausted);
-            if (i >= 0) {
-                ray_index = i;
-                init_ray(s, load_ray(p.rays, i));
-                node = 0;
-                leaf = 0;
-                sp = 0;
-            }
+        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
+            init_ray(s, load_ray(p.rays, ray_index));
+            node = 0;
+            leaf = 0;
+            sp = 0;
         }
         // Ends once no lane holds a ray; then the counter has passed n (an empty warp that
         // is not exhausted always fetches, and lane 0 gets a ray unless base >= n).

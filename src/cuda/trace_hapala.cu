@@ -58,7 +58,7 @@ using warp::lane_id;
 
 constexpr unsigned kFull = warp::full_mask;
 constexpr int kBlock = warp::max_block;  // __launch_bounds__
-constexpr int kFetchThreshold = 20;  // dynamic fetch below this many busy lanes
+constexpr int kFetchThreshold = warp::fetch_threshold;
 constexpr int32_t kDone = 3;         
 struct KParams {
     BvhView bvh;
@@ -227,14 +227,8 @@ __global__ void __launch_bounds__(kBlock) stackless_df_kernel(KParams p) {
     int ray_index = -1;      // the lane's ray, -1 = none
     bool exhausted = false;  // warp-uniform: the counter has passed n
     for (;;) {
-        const unsigned busy = __ballot_sync(kFull, ray_index >= 0);
-        if (!exhausted && __popc(busy) < kFetchThreshold) {
-            const int i = warp::fetch_into_empty_lanes(p.counter, p.n, busy, exhausted);
-            if (i >= 0) {
-                ray_index = i;
-                init_lane<false>(s, load_ray(p.rays, i), true);
-            }
-        }
+        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted))
+            init_lane<false>(s, load_ray(p.rays, ray_index), true);
         // Ends once no lane holds a ray; the counter has then passed n (an empty warp that is
         // not exhausted always fetches, and lane 0 gets a ray unless base >= n).
         if (!__any_sync(kFull, ray_index >= 0)) break;

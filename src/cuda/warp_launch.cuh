@@ -1,5 +1,6 @@
-// Shared by the warp-level traversal kernels (trace_aila.cu, trace_hapala.cu): warp batch
-// fetching and the launcher (block size from occupancy, persistent grids, 2^30-ray chunks).
+// Shared by the warp-level traversal kernels (trace_aila.cu, trace_hapala.cu, trace_ylitie.cu,
+// trace_afra.cu): warp batch fetching, dynamic fetch, and the launcher (block size from
+// occupancy, persistent grids, 2^30-ray chunks).
 #pragma once
 #include <algorithm>
 #include <cstdint>
@@ -10,6 +11,7 @@ namespace grove::cuda::warp {
 
 constexpr unsigned full_mask = 0xffffffffu;
 constexpr int max_block = 128;                      // __launch_bounds__ and the largest block tried
+constexpr int fetch_threshold = 20;                 // dynamic fetch below this many busy lanes (Aila: 20)
 constexpr int64_t chunk_rays = int64_t(1) << 30;    // rays per launch (int indices, int counter)
 
 __device__ __forceinline__ int lane_id() { return static_cast<int>(threadIdx.x & 31); }
@@ -36,6 +38,19 @@ __device__ __forceinline__ int fetch_into_empty_lanes(int* counter, int n, unsig
     if (!((empty >> lane_id()) & 1u)) return -1;
     const int i = base + __popc(empty & ((1u << lane_id()) - 1u));
     return i < n ? i : -1;
+}
+
+// The dynamic-fetch loop head: when fewer than `threshold` lanes hold a ray (ray_index >= 0),
+// the empty lanes take new ones (fetch_into_empty_lanes). All 32 lanes call it together; the
+// early return is warp-uniform (exhausted and the vote are). Returns true in the lanes that got
+// a ray, with ray_index set.
+__device__ __forceinline__ bool refill_below(int* counter, int n, int threshold, int& ray_index, bool& exhausted) {
+    const unsigned busy = __ballot_sync(full_mask, ray_index >= 0);
+    if (exhausted || __popc(busy) >= threshold) return false;
+    const int i = fetch_into_empty_lanes(counter, n, busy, exhausted);
+    if (i < 0) return false;
+    ray_index = i;
+    return true;
 }
 
 struct LaunchCache {
