@@ -182,7 +182,18 @@ void progress(const std::string& msg) { fmt::print(stderr, "[bench] {}\n", msg);
 
 }  // namespace
 
-nlohmann::ordered_json run(const Options& opt_in) {
+void write_json_file(const std::string& path, const nlohmann::ordered_json& j) {
+    const std::string tmp = path + ".tmp";
+    {
+        std::ofstream f(tmp);
+        if (!f) throw Error(path + ": cannot open for writing");
+        f << j.dump(1) << "\n";
+        if (!f) throw Error(path + ": write failed");
+    }
+    if (std::rename(tmp.c_str(), path.c_str()) != 0) throw Error(path + ": cannot replace it with " + tmp);
+}
+
+nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record) {
     Options opt = opt_in;
     const Device dev = parse_device(opt.device);
     std::unique_ptr<Backend> be = dev == Device::cuda ? make_cuda_backend() : std::make_unique<CpuBackend>();
@@ -205,9 +216,14 @@ nlohmann::ordered_json run(const Options& opt_in) {
                    {"host", run_command("hostname")},
                    {"backend", be->name()},
                    {"device", be->device_meta()},
-                   {"protocol", {{"warmup", opt.warmup}, {"repeat", opt.repeat}, {"statistic", "median, 95% CI by order statistics (Le Boudec)"}}}};
+                   {"protocol", {{"warmup", opt.warmup}, {"repeat", opt.repeat}, {"statistic", "median, 95% CI by order statistics (Le Boudec)"}}},
+                   {"complete", false}};
     out["build"] = nlohmann::ordered_json::array();
     out["trace"] = nlohmann::ordered_json::array();
+    const auto record_done = [&] {
+        if (after_record) after_record(out);
+        if (!opt.json_path.empty()) write_json_file(opt.json_path, out);
+    };
 
     for (const std::string& spec : opt.scenes) {
         progress("loading " + spec);
@@ -254,6 +270,7 @@ nlohmann::ordered_json run(const Options& opt_in) {
                                                     {"stages_ms", stages}, {"total_ms", to_json(tot)},
                                                     {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
                                                     {"sah_cost", bs.sah_cost}, {"depth", bs.depth}});
+                            record_done();
                         }
         if (opt.build_only) continue;
 
@@ -312,14 +329,14 @@ nlohmann::ordered_json run(const Options& opt_in) {
                                             {"checksum", fmt::format("{:016x}", checksum)}};
                     if (sorted) rec["sort_ms"] = to_json(summarize(sort_ms));
                     out["trace"].push_back(rec);
+                    record_done();
                 }
         }
         }
     }
+    out["meta"]["complete"] = true;
     if (!opt.json_path.empty()) {
-        std::ofstream f(opt.json_path);
-        if (!f) throw Error(opt.json_path + ": cannot open for writing");
-        f << out.dump(1) << "\n";
+        write_json_file(opt.json_path, out);
         progress("wrote " + opt.json_path);
     }
     return out;

@@ -1,6 +1,7 @@
 // `grove bench`: build and trace timings with the study protocol (warm-ups, repeated runs,
 // median with a distribution-free 95% CI), printed as a table and written as JSON.
 #pragma once
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -41,7 +42,14 @@ struct Summary {
 Summary summarize(std::vector<double> samples);
 nlohmann::ordered_json to_json(const Summary& s);
 
-nlohmann::ordered_json run(const Options& opt);
+// Called with the results so far after every record, so that a long run stopped early (a
+// time limit, a lost machine) still leaves what it measured.
+using RecordSink = std::function<void(const nlohmann::ordered_json& results_so_far)>;
+
+// With opt.json_path the file is rewritten after every record, `meta.complete` false until the end.
+nlohmann::ordered_json run(const Options& opt, const RecordSink& after_record = {});
+// Through a temporary file and a rename: a reader (or a kill) never meets half a file.
+void write_json_file(const std::string& path, const nlohmann::ordered_json& j);
 void print_table(const nlohmann::ordered_json& results);
 
 }  // namespace grove::bench

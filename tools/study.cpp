@@ -258,17 +258,6 @@ Part parse_part(const json& part, const json& defaults, size_t index, const std:
     return p;
 }
 
-void write_json(const std::string& path, const ojson& j) {
-    const std::string tmp = path + ".tmp";
-    {
-        std::ofstream f(tmp);
-        if (!f) throw Error(path + ": cannot open for writing");
-        f << j.dump(1) << "\n";
-        if (!f) throw Error(path + ": write failed");
-    }
-    fs::rename(tmp, path);
-}
-
 }  // namespace
 
 Study parse(const json& doc, const std::string& file, const Lines* lines) {
@@ -427,41 +416,59 @@ ojson run(const Study& s, const std::string& json_path) {
         const auto t0 = std::chrono::steady_clock::now();
         bench::Options run_opt = o;
         run_opt.json_path.clear();
-        ojson r = bench::run(run_opt);
-        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        if (i == 0) {
-            out["schema"] = r["schema"];
-            out["schema_version"] = r["schema_version"];
-            out["meta"] = r["meta"];
-            out["build"] = ojson::array();
-            out["trace"] = ojson::array();
-        }
+        // The file holds the finished parts plus this one's records so far (marked incomplete),
+        // rewritten after every record: a part cut off by a time limit keeps what it measured.
+        const auto merged = [&](const ojson& r, bool part_done) {
+            ojson m = out;
+            if (i == 0) {
+                m["schema"] = r["schema"];
+                m["schema_version"] = r["schema_version"];
+                m["meta"] = r["meta"];
+                m["build"] = ojson::array();
+                m["trace"] = ojson::array();
+            }
+            const auto& proto = r["meta"]["protocol"];
+            std::set<int> w = warmups, rp = repeats;
+            w.insert(proto["warmup"].get<int>());
+            rp.insert(proto["repeat"].get<int>());
+            for (auto rec : r["build"]) {
+                rec["part"] = p.name;
+                m["build"].push_back(rec);
+            }
+            for (auto rec : r["trace"]) {
+                rec["part"] = p.name;
+                m["trace"].push_back(rec);
+            }
+            const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            ojson d = describe(p);
+            d["protocol"] = {{"warmup", proto["warmup"]}, {"repeat", proto["repeat"]}};
+            d["build_records"] = r["build"].size();
+            d["trace_records"] = r["trace"].size();
+            d["elapsed_s"] = now;
+            d["complete"] = part_done;
+            ojson st = study;
+            st["parts"].push_back(d);
+            st["complete"] = part_done && i + 1 == s.parts.size();
+            st["elapsed_s"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_study).count();
+            // Parts may differ in protocol: meta.protocol keeps a value only where all parts agree.
+            m["meta"]["protocol"]["warmup"] = w.size() == 1 ? ojson(*w.begin()) : ojson(nullptr);
+            m["meta"]["protocol"]["repeat"] = rp.size() == 1 ? ojson(*rp.begin()) : ojson(nullptr);
+            m["meta"]["complete"] = st["complete"];
+            m["meta"]["study"] = st;
+            return m;
+        };
+        ojson r = bench::run(run_opt, [&](const ojson& so_far) {
+            if (!json_path.empty()) bench::write_json_file(json_path, merged(so_far, false));
+        });
+        out = merged(r, true);
+        study = out["meta"]["study"];  // the finished parts
         const auto& proto = r["meta"]["protocol"];
         warmups.insert(proto["warmup"].get<int>());
         repeats.insert(proto["repeat"].get<int>());
-        for (auto rec : r["build"]) {
-            rec["part"] = p.name;
-            out["build"].push_back(rec);
-        }
-        for (auto rec : r["trace"]) {
-            rec["part"] = p.name;
-            out["trace"].push_back(rec);
-        }
-        ojson d = describe(p);
-        d["protocol"] = {{"warmup", proto["warmup"]}, {"repeat", proto["repeat"]}};
-        d["build_records"] = r["build"].size();
-        d["trace_records"] = r["trace"].size();
-        d["elapsed_s"] = elapsed;
-        study["parts"].push_back(d);
-        study["complete"] = i + 1 == s.parts.size();
-        study["elapsed_s"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_study).count();
-        // Parts may differ in protocol: meta.protocol keeps a value only where all parts agree.
-        out["meta"]["protocol"]["warmup"] = warmups.size() == 1 ? ojson(*warmups.begin()) : ojson(nullptr);
-        out["meta"]["protocol"]["repeat"] = repeats.size() == 1 ? ojson(*repeats.begin()) : ojson(nullptr);
-        out["meta"]["study"] = study;
+        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         progress(fmt::format("part {}/{} '{}' done in {:.1f} s: {} build and {} trace records", i + 1, s.parts.size(),
                              p.name, elapsed, r["build"].size(), r["trace"].size()));
-        if (!json_path.empty()) write_json(json_path, out);
+        if (!json_path.empty()) bench::write_json_file(json_path, out);
     }
     if (!json_path.empty()) progress("wrote " + json_path);
     return out;

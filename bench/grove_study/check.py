@@ -82,6 +82,13 @@ def check_semantics(doc: dict) -> list[str]:
             for i, r in enumerate(got):
                 if r.get("part") not in names:
                     errs.append(f"{kind}[{i}].part: {r.get('part')!r} is not a part of the study ({', '.join(names)})")
+        # Only the last part can be cut off, and a complete study has no cut-off part.
+        cut = [k for k, p in enumerate(study["parts"]) if p.get("complete") is False]
+        if cut and (cut != [len(study["parts"]) - 1] or study["complete"]):
+            errs.append(f"meta.study: part(s) {', '.join(study['parts'][k]['name'] for k in cut)} incomplete"
+                        f" in a study marked complete={study['complete']}, or not the last part")
+        if "complete" in doc.get("meta", {}) and doc["meta"]["complete"] != study["complete"]:
+            errs.append("meta.complete differs from meta.study.complete")
     return errs
 
 

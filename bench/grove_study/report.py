@@ -729,6 +729,8 @@ def sources_table(data: Data) -> str:
         st = m.get("study")
         proto = m.get("protocol", {})
         study = f"{st['name']} ({len(st['parts'])} parts{'' if st['complete'] else ', incomplete'})" if st else ""
+        if not st and m.get("complete") is False:
+            study = "(run stopped early)"
         commit = (m.get("commit") or "?")[:12] + (" (dirty)" if m.get("dirty") else "")
         if proto.get("warmup") is not None and proto.get("repeat") is not None:
             runs = f"{proto['warmup']} + {proto['repeat']}"

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import time
 
 import pytest
 
@@ -81,3 +82,46 @@ def test_seed_study_parses(grove_bin):
     assert parts["throughput"]["repeat"] == 10
     kernel_scenes = {s for p in parts.values() if p["kernels"] == ["all"] for s in p["scenes"]}
     assert kernel_scenes == set(parts["stages"]["scenes"])
+
+
+def test_a_stopped_study_keeps_its_records(grove_bin, tmp_path):
+    # The second part runs far longer than the test waits: it is killed after its first record,
+    # and the file must still be valid, with the finished part and the cut-off one marked.
+    study = {"name": "cut", "defaults": {"device": "cpu", "warmup": 0, "repeat": 3},
+             "parts": [{"name": "b", "scenes": "soup:300", "build_only": True},
+                       {"name": "t", "scenes": ["soup:2000"], "kernels": "all", "repeat": 20000,
+                        "ray_types": ["primary", "ao"], "views": 1, "width": 16, "height": 8, "trace_only": True}]}
+    p = tmp_path / "cut.json"
+    p.write_text(json.dumps(study))
+    out = tmp_path / "out.json"
+    proc = subprocess.Popen([grove_bin, "bench", "--study", str(p), "--json", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        doc = None
+        while time.monotonic() < deadline and proc.poll() is None:
+            if out.exists():
+                doc = json.loads(out.read_text())  # never half a file: written through a rename
+                if doc["trace"]:
+                    break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the study finished before the test could stop it"
+    finally:
+        proc.kill()
+        proc.wait()
+    doc = json.loads(out.read_text())
+    assert check.check_file(out) == []
+    st = doc["meta"]["study"]
+    assert not doc["meta"]["complete"] and not st["complete"]
+    assert [(q["name"], q["complete"]) for q in st["parts"]] == [("b", True), ("t", False)]
+    assert st["parts"][1]["trace_records"] == len(doc["trace"]) >= 1
+    assert all(r["part"] == "t" and r["mrays_per_s"]["n"] == 20000 for r in doc["trace"])
+
+
+def test_plain_bench_marks_the_file_complete(grove_bin, tmp_path):
+    out = tmp_path / "b.json"
+    r = run(grove_bin, "soup:300", "--device", "cpu", "--build-only", "--repeat", "2", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert doc["meta"]["complete"] is True and check.check_file(out) == []
+    assert not (tmp_path / "b.json.tmp").exists()
