@@ -105,6 +105,9 @@ TEST(CudaTrace, CwbvhNeedsTheAttachedTree) {
     const HostCwbvh w = collapse_cwbvh(h.view());
     ASSERT_EQ(h.wide.nodes.size(), w.nodes.size());
     EXPECT_EQ(0, std::memcmp(h.wide.nodes.data(), w.nodes.data(), sizeof(CwbvhNode) * w.nodes.size()));
+    ASSERT_EQ(h.wide.tris.size(), w.tris.size());
+    EXPECT_EQ(0, std::memcmp(h.wide.tris.data(), w.tris.data(), sizeof(PackedTri) * w.tris.size()));
+    EXPECT_EQ(h.wide.depth, w.depth);
     validate_cwbvh(h.wide.view(), m.view());
     cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
     EXPECT_FALSE(d.has_cwbvh());
@@ -167,6 +170,12 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
                 if (any_hit) EXPECT_TRUE(test::same_occlusion(ref, got));
                 else EXPECT_TRUE(test::same_closest(m, rays.data(), ref.data(), got.data(), n, 2e-5f, 1e-4f));
             }
+        }
+        if (levels == 66 && !comb) {  // a hand-made view with the depth left unset: refused
+            BvhView unset = d.view();
+            unset.depth = 0;
+            for (const char* k : {"aila_while_while", "stackless_np", "stackless_afra"})
+                EXPECT_THROW(cuda::trace(unset, dr.as<Ray>(), dh.as<Hit>(), n, false, k), Error) << k;
         }
     }
 }

@@ -485,6 +485,11 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
     EXPECT_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless_afra), Error);
     EXPECT_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stack), Error);
     EXPECT_NO_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless));
+    // A hand-made view that leaves the depth unset would size the stacks for nothing.
+    BvhView unset = b.view();
+    unset.depth = 0;
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stackless_afra})
+        EXPECT_THROW(trace_cpu(unset, rays.data(), hits.data(), 10, false, k), Error);
 }
 
 // The bitstack's two words behave as one 128-bit integer.

@@ -172,5 +172,9 @@ const char* to_string(LbvhVariant v);
 Builder parse_builder(const std::string& s);
 LbvhVariant parse_variant(const std::string& s);
 void validate_config(const BuildConfig& cfg);
+// A view's `depth` sizes the kernels' stacks and bitstacks, so a hand-made view that leaves it
+// 0 would overflow them: refused with grove::Error. A depth set too small but not 0 cannot be
+// told from the view alone.
+void check_view_depth(const BvhView& bvh);
 
 }  // namespace grove

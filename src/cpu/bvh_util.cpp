@@ -28,6 +28,14 @@ LbvhVariant parse_variant(const std::string& s) {
     if (s == "fused" || s == "apetrei") return LbvhVariant::fused_apetrei;
     throw Error("unknown LBVH variant '" + s + "' (expected baseline, shared or fused)");
 }
+void check_view_depth(const BvhView& bvh) {
+    // node_count bounds nothing: the fused (Apetrei) layout keeps unused node slots.
+    if (bvh.node_count > 0 && bvh.depth < 1)
+        throw Error("BvhView.depth is " + std::to_string(bvh.depth) + " for a tree of " +
+                    std::to_string(bvh.node_count) +
+                    " nodes: set it to the tree's depth (the owning BVH objects' view() does)");
+}
+
 void validate_config(const BuildConfig& c) {
     if (c.morton_bits != 30 && c.morton_bits != 63) throw Error("morton_bits must be 30 or 63");
     if (c.max_leaf_size < 1 || c.max_leaf_size > max_leaf_size_limit)

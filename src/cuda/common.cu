@@ -73,6 +73,8 @@ DeviceBuffer& DeviceBuffer::operator=(DeviceBuffer&& o) noexcept {
 
 void DeviceBuffer::reserve(size_t bytes) {
     if (bytes <= bytes_) return;
+    // cudaFree synchronizes the device, so no kernel still in flight reads the old buffer
+    // (attach_cwbvh grows its per-level buffers between launches on a stream).
     if (ptr_) GROVE_CUDA_CHECK(cudaFree(ptr_));
     ptr_ = nullptr;
     bytes_ = 0;

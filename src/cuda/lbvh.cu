@@ -339,6 +339,10 @@ void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     // width returns above without growing anything, so both must hold for every buffer.
     n = std::max<int64_t>({n, w.capacity, 2});
     const int key_bytes = std::max(kb, w.key_bytes);
+    // Out of memory below leaves some buffers freed: until every one has grown, claim nothing,
+    // or the next call that fits the old capacity would build into a freed buffer.
+    w.capacity = -1;
+    w.key_bytes = 0;
     for (auto& b : w.keys) b.reserve(static_cast<size_t>(key_bytes) * n);
     for (auto& b : w.ids) b.reserve(4 * n);
     w.info.reserve(sizeof(KarrasInfo) * n);

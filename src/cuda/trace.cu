@@ -133,6 +133,7 @@ TraceLaunch trace(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, boo
         for (const auto& k : reg) names += std::string(" ") + k.name;
         throw Error("unknown CUDA kernel '" + want + "' (available:" + names + ")");
     }
+    check_view_depth(bvh);
     if (e->needs_cwbvh) {
         if (!bvh.wide.nodes || bvh.wide.node_count <= 0)
             throw Error(std::string("kernel ") + e->name +
