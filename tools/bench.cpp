@@ -19,6 +19,17 @@
 
 namespace grove::bench {
 
+HitSummary summarize_hits(const Hit* hits, int64_t n) {
+    HitSummary s;
+    s.rays = n;
+    for (int64_t i = 0; i < n; ++i) {
+        s.hit += hits[i].prim >= 0 ? 1 : 0;
+        s.checksum ^= static_cast<uint32_t>(hits[i].prim);
+        s.checksum *= 1099511628211ull;
+    }
+    return s;
+}
+
 Summary summarize(std::vector<double> v) {
     Summary s;
     s.samples = v;
@@ -93,14 +104,6 @@ std::string cpu_model() {
     return "unknown CPU";
 }
 
-uint64_t hit_checksum(const std::vector<Hit>& hits) {
-    uint64_t h = 1469598103934665603ull;
-    for (const Hit& x : hits) {
-        h ^= static_cast<uint32_t>(x.prim);
-        h *= 1099511628211ull;
-    }
-    return h;
-}
 
 // The CPU backend with the host timer (rays and BVH in host memory).
 class CpuBackend final : public Backend {
@@ -311,10 +314,10 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
                         }
                         for (int r = 0; r < opt.warmup; ++r) be->trace_ms(kernel, any_hit, mode == "fresh");
                         for (int r = 0; r < opt.repeat; ++r) total_ms[r] += be->trace_ms(kernel, any_hit, mode == "fresh");
-                        const std::vector<Hit> hv = be->hits();
-                        rays += static_cast<int64_t>(hv.size());
-                        for (const Hit& x : hv) hit += x.prim >= 0 ? 1 : 0;
-                        checksum = checksum * 31 + hit_checksum(hv);
+                        const HitSummary hs = be->hit_summary();
+                        rays += hs.rays;
+                        hit += hs.hit;
+                        checksum = checksum * 31 + hs.checksum;
                     }
                     std::vector<double> mrays;
                     for (double ms : total_ms) mrays.push_back(ms > 0 ? rays / ms / 1e3 : 0.0);

@@ -11,6 +11,13 @@
 
 namespace grove::bench {
 
+// What a trace record keeps of the hits: counts and a checksum of the primitives, in order.
+struct HitSummary {
+    int64_t rays = 0, hit = 0;
+    uint64_t checksum = 1469598103934665603ull;  // FNV-1a over the prim ids (an empty batch: the basis)
+};
+HitSummary summarize_hits(const Hit* hits, int64_t n);
+
 struct BuildResult {
     std::vector<std::pair<std::string, double>> stages_ms;
     double total_ms = 0;
@@ -31,6 +38,12 @@ public:
     // does the same work) and returns the sort's time in ms; hits() stays in the generated order.
     virtual double sort_rays(const Aabb& scene_box) = 0;
     virtual std::vector<Hit> hits() = 0;
+    // summarize_hits of hits(); the CUDA backend reads into a reused pinned buffer instead of
+    // a fresh vector (25M hits of an AO view took longer to copy than to trace).
+    virtual HitSummary hit_summary() {
+        const std::vector<Hit> h = hits();
+        return summarize_hits(h.data(), static_cast<int64_t>(h.size()));
+    }
     virtual nlohmann::ordered_json launch_meta(const std::string& /*kernel*/) const { return nlohmann::ordered_json::object(); }
 };
 

@@ -23,6 +23,7 @@ public:
         GROVE_CUDA_CHECK(cudaEventCreate(&e1_));
     }
     ~CudaBackend() override {
+        if (host_hits_) cudaFreeHost(host_hits_);
         cudaEventDestroy(e0_);
         cudaEventDestroy(e1_);
         cudaStreamDestroy(stream_);
@@ -122,15 +123,23 @@ public:
     std::vector<Hit> hits() override {
         std::vector<Hit> h(n_);
         if (!n_) return h;
-        const void* src = hits_.data();
-        if (sorted_) {
-            unsorted_hits_.reserve(sizeof(Hit) * n_);
-            cuda::unsort_hits(hits_.as<Hit>(), order_.as<int32_t>(), n_, unsorted_hits_.as<Hit>(), stream_);
-            src = unsorted_hits_.data();
-        }
-        GROVE_CUDA_CHECK(cudaMemcpyAsync(h.data(), src, sizeof(Hit) * n_, cudaMemcpyDeviceToHost, stream_));
+        GROVE_CUDA_CHECK(cudaMemcpyAsync(h.data(), generated_order_hits(), sizeof(Hit) * n_, cudaMemcpyDeviceToHost, stream_));
         GROVE_CUDA_CHECK(cudaStreamSynchronize(stream_));
         return h;
+    }
+    HitSummary hit_summary() override {
+        if (!n_) return {};
+        const size_t bytes = sizeof(Hit) * static_cast<size_t>(n_);
+        if (bytes > host_hits_bytes_) {
+            if (host_hits_) GROVE_CUDA_CHECK(cudaFreeHost(host_hits_));
+            host_hits_ = nullptr;
+            host_hits_bytes_ = 0;
+            GROVE_CUDA_CHECK(cudaMallocHost(&host_hits_, bytes));
+            host_hits_bytes_ = bytes;
+        }
+        GROVE_CUDA_CHECK(cudaMemcpyAsync(host_hits_, generated_order_hits(), bytes, cudaMemcpyDeviceToHost, stream_));
+        GROVE_CUDA_CHECK(cudaStreamSynchronize(stream_));
+        return summarize_hits(static_cast<const Hit*>(host_hits_), n_);
     }
     nlohmann::ordered_json launch_meta(const std::string& kernel) const override {
         nlohmann::ordered_json j = {{"kernel", last_launch_.kernel}, {"block_size", last_launch_.block_size},
@@ -141,6 +150,14 @@ public:
     }
 
 private:
+    // The hits in the order the rays were generated (unsorted on the device after a ray sort).
+    const void* generated_order_hits() {
+        if (!sorted_) return hits_.data();
+        unsorted_hits_.reserve(sizeof(Hit) * n_);
+        cuda::unsort_hits(hits_.as<Hit>(), order_.as<int32_t>(), n_, unsorted_hits_.as<Hit>(), stream_);
+        return unsorted_hits_.data();
+    }
+
     cuda::DeviceInfo info_;
     double bandwidth_ = 0;
     cudaStream_t stream_{};
@@ -156,6 +173,8 @@ private:
     int64_t n_ = 0;
     int fresh_byte_ = 0;
     cuda::TraceLaunch last_launch_;
+    void* host_hits_ = nullptr;  // pinned, reused by hit_summary
+    size_t host_hits_bytes_ = 0;
 };
 
 }  // namespace
