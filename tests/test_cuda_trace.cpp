@@ -157,7 +157,8 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
         cuda::DeviceBuffer dr, dh;
         upload(dr, rays);
         dh.reserve(sizeof(Hit) * rays.size());
-        for (const char* k : {"stackless_np", "stackless_df", "stackless_afra", "stackless_afra_df"}) {
+        for (const char* k : {"stackless_np", "stackless_df", "stackless_afra", "stackless_afra_df",
+                              "stackless_afra_ww", "stackless_afra_ww_df"}) {
             SCOPED_TRACE(std::string(k) + (comb ? ", comb" : ", caterpillar") + " of depth " + std::to_string(levels));
             const bool afra = std::string(k).rfind("stackless_afra", 0) == 0;
             if (afra && levels > 130) {
@@ -167,8 +168,10 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
             for (bool any_hit : {false, true}) {
                 cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, any_hit, k);
                 const std::vector<Hit> got = download<Hit>(dh, n);
-                if (any_hit) EXPECT_TRUE(test::same_occlusion(ref, got));
-                else EXPECT_TRUE(test::same_closest(m, rays.data(), ref.data(), got.data(), n, 2e-5f, 1e-4f));
+                if (any_hit)
+                    EXPECT_TRUE(test::same_occlusion(ref, got));
+                else
+                    EXPECT_TRUE(test::same_closest(m, rays.data(), ref.data(), got.data(), n, 2e-5f, 1e-4f));
             }
         }
         if (levels == 66 && !comb) {  // a hand-made view with the depth left unset: refused
@@ -215,8 +218,8 @@ TEST(CudaTrace, ConcurrentStreams) {
         SCOPED_TRACE("kernel " + k);
         for (int rep = 0; rep < 3; ++rep)
             for (auto& j : jobs)
-                cuda::trace(j->d.view(), j->dr.as<Ray>(), j->dh.as<Hit>(), static_cast<int64_t>(j->rays.size()),
-                            false, k, j->s);
+                cuda::trace(j->d.view(), j->dr.as<Ray>(), j->dh.as<Hit>(), static_cast<int64_t>(j->rays.size()), false,
+                            k, j->s);
         GROVE_CUDA_CHECK(cudaDeviceSynchronize());
         for (auto& j : jobs) {
             const auto got = download<Hit>(j->dh, static_cast<int64_t>(j->rays.size()));
@@ -260,8 +263,8 @@ TEST(CudaTrace, RaySortMatchesTheCpu) {
     const Accel a(s.mesh);
     const CameraFrame cam = make_camera(s.views[0], 160, 120, s.near_t, s.far_t);
     const std::vector<Ray> primary = generate_primary_rays(cam);
-    std::vector<Ray> rays = generate_secondary_rays(s.mesh.view(), primary, a.trace(primary, false),
-                                                    secondary_params(s, RayType::ao, 0));
+    std::vector<Ray> rays =
+        generate_secondary_rays(s.mesh.view(), primary, a.trace(primary, false), secondary_params(s, RayType::ao, 0));
     const auto extra = test::random_rays(s.mesh, 5000, 9);
     rays.insert(rays.end(), extra.begin(), extra.end());
     const int64_t n = static_cast<int64_t>(rays.size());

@@ -512,19 +512,30 @@ TEST(Traverse, BitStack128ShiftsAcrossWords) {
     EXPECT_TRUE(t.empty());
 }
 
-// The flag cache only saves climbs: every size gives the reference's hits.
+// The flag cache only saves climbs: every size gives the reference's hits, in the step loop and
+// in the while-while shape alike.
 template <int Cached>
 void check_afra_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref) {
     SCOPED_TRACE("cache " + std::to_string(Cached) + " on " + m.name + ", depth " + std::to_string(b.depth));
     const DirectNodeLoader ln{b.nodes.data()};
     const DirectTriLoader lt{b.tris.data()};
     std::vector<Hit> got(rays.size()), any(rays.size());
+    std::vector<Hit> ww(rays.size()), ww_any(rays.size());
     for (size_t i = 0; i < rays.size(); ++i) {
         got[i] = trace_stackless_afra<false, BitStack128, Cached>(ln, lt, rays[i]);
         any[i] = trace_stackless_afra<true, BitStack128, Cached>(ln, lt, rays[i]);
+        ww[i] = trace_stackless_afra_ww<false, BitStack128, Cached>(ln, lt, rays[i]);
+        ww_any[i] = trace_stackless_afra_ww<true, BitStack128, Cached>(ln, lt, rays[i]);
     }
     EXPECT_TRUE(test::same_closest(m, rays, ref, got));
     EXPECT_TRUE(test::same_occlusion(ref, any));
+    // The while-while shape (the GPU's stackless_afra_ww) does the same work in the same order:
+    // bit for bit the step loop's answers.
+    for (size_t i = 0; i < rays.size(); ++i) {
+        ASSERT_EQ(ww[i].prim, got[i].prim) << "ray " << i;
+        ASSERT_EQ(ww[i].t, got[i].t) << "ray " << i;
+        ASSERT_EQ(ww_any[i].prim >= 0, any[i].prim >= 0) << "ray " << i;
+    }
 }
 
 TEST(Traverse, StacklessAfraCacheSizesAgree) {

@@ -101,47 +101,54 @@ struct AfraCursor {
     }
 };
 
-// One node: test its children, intersect the hit leaves (nearer first), then descend to the
-// nearer hit inner child (flagging the other) or backtrack to the next pending one. Returns
-// false when the ray is done.
-template <bool AnyHit, class Bits, int Cached, class NodeLoader, class TriLoader>
-GROVE_HD bool stackless_afra_step(AfraCursor<Bits, Cached>& c, const NodeLoader& load_node, const TriLoader& load_tri,
-                                  const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre, Hit& hit) {
+// Visits c.node: tests its children against [tmin, hit_t]; the hit leaves go to leaf0, leaf1
+// (nearer first; leaf refs are negative, 0 = none: the root is nobody's child) for the caller, and the cursor descends
+// to the nearer hit inner child, flagging (and caching) the other. Returns false when nothing was entered: the caller
+// then intersects the leaves and backtracks from `up`, c.node's parent link.
+template <class Bits, int Cached, class NodeLoader>
+GROVE_HD bool afra_visit(AfraCursor<Bits, Cached>& c, const NodeLoader& load_node, const RayBoxPre& bpre, float tmin,
+                         float hit_t, int32_t& leaf0, int32_t& leaf1, int32_t& up) {
     const BvhNode n = load_node(c.node);
     float t0, t1;
-    const int mask = test_children(n, bpre, ray.tmin, hit.t, t0, t1);
-    int32_t next = 0;
-    int inner = 0;
-    if (mask != 0) {
-        const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
-        const int32_t a = first0 ? n.child[0] : n.child[1];
-        const int32_t b = first0 ? n.child[1] : n.child[0];
-        if (is_leaf_ref(a)) {
-            if (intersect_leaf<AnyHit>(a, load_tri, ray, tpre, hit) && AnyHit) return false;
+    const int mask = test_children(n, bpre, tmin, hit_t, t0, t1);
+    leaf0 = leaf1 = 0;
+    up = n.parent;
+    if (mask == 0) return false;
+    const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
+    const int32_t a = first0 ? n.child[0] : n.child[1];
+    const int32_t b = first0 ? n.child[1] : n.child[0];
+    int32_t next = -1;
+    if (is_leaf_ref(a))
+        leaf0 = a;
+    else
+        next = a;
+    bool flagged = false;
+    if (mask == 3) {
+        if (is_leaf_ref(b)) {
+            if (leaf0 == 0)
+                leaf0 = b;
+            else
+                leaf1 = b;
+        } else if (next >= 0) {  // b is flagged, and cached; it is child (first0 ? 1 : 0)
+            flagged = true;
+            c.cache(b, encode_parent(c.node, axis_of(n.axis_info), low_child_is_1(n.axis_info) == first0),
+                    first0 ? t1 : t0);
         } else {
-            next = a;
-            inner = 1;
-        }
-        if (mask == 3) {
-            if (is_leaf_ref(b)) {
-                if (intersect_leaf<AnyHit>(b, load_tri, ray, tpre, hit) && AnyHit) return false;
-            } else if (inner) {  // b is flagged, and cached; it is child (first0 ? 1 : 0)
-                inner = 2;
-                c.cache(b, encode_parent(c.node, axis_of(n.axis_info), low_child_is_1(n.axis_info) == first0),
-                        first0 ? t1 : t0);
-            } else {
-                next = b;
-                inner = 1;
-            }
+            next = b;
         }
     }
-    if (inner) {
-        c.bits.push(inner == 2);
-        c.node = next;
-        return true;
-    }
-    // Backtrack. Invariant: `up` is c.node's parent link.
-    int32_t cur = c.node, up = n.parent;
+    if (next < 0) return false;
+    c.bits.push(flagged);
+    c.node = next;
+    return true;
+}
+
+// From a node that entered nothing, whose parent link is `up`: on to the newest pending child
+// that the hit so far (hit_t) does not cull. Returns false when none is left (the ray is done).
+template <bool AnyHit, class Bits, int Cached, class NodeLoader>
+GROVE_HD bool afra_backtrack(AfraCursor<Bits, Cached>& c, const NodeLoader& load_node, const RayBoxPre& bpre,
+                             float tmin, float hit_t, int32_t up) {
+    int32_t cur = c.node;  // invariant: `up` is cur's parent link
     for (;;) {
         if (c.bits.empty()) return false;
         if (Cached > 0 && c.flag[0].node >= 0) {  // the newest cached flag is the lowest set bit
@@ -150,7 +157,7 @@ GROVE_HD bool stackless_afra_step(AfraCursor<Bits, Cached>& c, const NodeLoader&
             const AfraFlag f = c.take();
             cur = f.node;
             up = f.up;
-            if (!AnyHit && f.t > hit.t) continue;  // the box test's verdict with the hit found since
+            if (!AnyHit && f.t > hit_t) continue;  // the box test's verdict with the hit found since
             c.node = cur;
             return true;
         }
@@ -164,11 +171,46 @@ GROVE_HD bool stackless_afra_step(AfraCursor<Bits, Cached>& c, const NodeLoader&
         const int side = p.child[0] == cur ? 1 : 0;
         if (!AnyHit) {  // any hit ends at its first hit, so nothing was culled since
             float s0, s1;
-            const int m = test_children(p, bpre, ray.tmin, hit.t, s0, s1);
+            const int m = test_children(p, bpre, tmin, hit_t, s0, s1);
             if (!((m >> side) & 1)) continue;  // beyond the hit found since it was flagged
         }
         c.node = side ? p.child[1] : p.child[0];  // no runtime index: keeps p in registers
         return true;
+    }
+}
+
+// One node: visit it, intersect its hit leaves (nearer first), then go on to the entered child
+// or backtrack. Returns false when the ray is done.
+template <bool AnyHit, class Bits, int Cached, class NodeLoader, class TriLoader>
+GROVE_HD bool stackless_afra_step(AfraCursor<Bits, Cached>& c, const NodeLoader& load_node, const TriLoader& load_tri,
+                                  const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre, Hit& hit) {
+    int32_t leaf0, leaf1, up;
+    const bool entered = afra_visit(c, load_node, bpre, ray.tmin, hit.t, leaf0, leaf1, up);
+    if (leaf0 < 0 && intersect_leaf<AnyHit>(leaf0, load_tri, ray, tpre, hit) && AnyHit) return false;
+    if (leaf1 < 0 && intersect_leaf<AnyHit>(leaf1, load_tri, ray, tpre, hit) && AnyHit) return false;
+    return entered || afra_backtrack<AnyHit>(c, load_node, bpre, ray.tmin, hit.t, up);
+}
+
+// The same traversal in Aila & Laine's while-while shape: visit (and backtrack through) inner
+// nodes until one hands back leaves, then intersect them. Per ray it does exactly what
+// trace_stackless_afra does, in the same order; on a GPU the lanes that reach a leaf wait at the
+// inner loop's end, so a warp tests its leaves together instead of one lane's at every node.
+template <bool AnyHit, class Bits, int Cached = 2, class NodeLoader, class TriLoader>
+GROVE_HD Hit trace_stackless_afra_ww(const NodeLoader& load_node, const TriLoader& load_tri, Ray ray) {
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    Hit hit = miss_hit(ray);
+    AfraCursor<Bits, Cached> c;
+    int32_t leaf0 = 0, leaf1 = 0, up = 0;
+    bool entered = true;  // false: backtrack (after the leaves) before the next visit
+    for (;;) {
+        for (;;) {
+            if (!entered && !afra_backtrack<AnyHit>(c, load_node, bpre, ray.tmin, hit.t, up)) return hit;
+            entered = afra_visit(c, load_node, bpre, ray.tmin, hit.t, leaf0, leaf1, up);
+            if (leaf0 < 0) break;
+        }
+        if (intersect_leaf<AnyHit>(leaf0, load_tri, ray, tpre, hit) && AnyHit) return hit;
+        if (leaf1 < 0 && intersect_leaf<AnyHit>(leaf1, load_tri, ray, tpre, hit) && AnyHit) return hit;
     }
 }
 

@@ -1,14 +1,20 @@
 // Áfra & Szirmay-Kalos 2014 ("Stackless Multi-BVH Traversal for CPU, MIC and GPU Ray
 // Tracing"), binary tree: the bitstack traversal of src/core/stackless_afra.hpp on the GPU.
 //
-//   stackless_afra     one thread per ray (grid-stride), the core body.
-//   stackless_afra_df  persistent + dynamic fetch: the warp steps node by node while at least
-//                      kFetchThreshold lanes hold a ray; below that, the empty lanes take new
-//                      rays (Aila & Laine's dynamic fetch on the stackless body).
+//   stackless_afra        one thread per ray (grid-stride), the core body.
+//   stackless_afra_df     persistent + dynamic fetch: the warp steps node by node while at least
+//                         kFetchThreshold lanes hold a ray; below that, the empty lanes take new
+//                         rays (Aila & Laine's dynamic fetch on the stackless body).
+//   stackless_afra_ww     one thread per ray, the core body in Aila & Laine's while-while shape
+//                         (trace_stackless_afra_ww): inner nodes until leaves, then the leaves,
+//                         so a warp's leaf tests line up instead of one lane's per node step.
+//   stackless_afra_ww_df  the same with dynamic fetch: one while-while round per lane, then the
+//                         warp votes on a refill (where stackless_afra_df votes at every node).
 //
 // The state is a 64- or 128-bit bitstack (chosen by the tree's depth), a node index and a
-// two-entry register cache of pending flags (AfraCursor): no local-memory stack. Under ITS: every vote is over the full warp from warp-uniform control
-// flow with an explicit predicate ("holds a ray"), as in trace_aila.cu; no shared memory.
+// two-entry register cache of pending flags (AfraCursor): no local-memory stack. Under ITS: every vote is over the full
+// warp from warp-uniform control flow with an explicit predicate ("holds a ray"), as in trace_aila.cu; no shared
+// memory.
 #include <string>
 
 #include "grove/error.hpp"
@@ -73,6 +79,58 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KPar
     }
 }
 
+template <bool AnyHit, class Bits>
+__global__ void __launch_bounds__(warp::max_block) stackless_afra_ww_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    const int stride = gridDim.x * blockDim.x;
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
+        store_hit(p.hits, i, trace_stackless_afra_ww<AnyHit, Bits>(ln, lt, load_ray(p.rays, i)));
+}
+
+template <bool AnyHit, class Bits>
+__global__ void __launch_bounds__(warp::max_block) stackless_afra_ww_df_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    Ray ray{};
+    RayBoxPre bpre{};
+    RayTriPre tpre{};
+    Hit hit{};
+    AfraCursor<Bits> c;
+    int32_t leaf0 = 0, leaf1 = 0, up = 0;
+    bool entered = true;     // false: backtrack before the next visit
+    int ray_index = -1;      // the lane's ray, -1 = none
+    bool exhausted = false;  // warp-uniform: the counter has passed n
+    for (;;) {
+        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
+            ray = load_ray(p.rays, ray_index);
+            bpre = make_ray_box_pre(ray);
+            tpre = make_ray_tri_pre(ray);
+            hit = miss_hit(ray);
+            c = AfraCursor<Bits>{};
+            entered = true;
+        }
+        if (!__any_sync(kFull, ray_index >= 0)) break;  // the counter has passed n (see above)
+        if (ray_index >= 0) {  // one while-while round: inner nodes until leaves, then the leaves
+            bool done = false;
+            for (;;) {
+                if (!entered && !afra_backtrack<AnyHit>(c, ln, bpre, ray.tmin, hit.t, up)) {
+                    done = true;
+                    break;
+                }
+                entered = afra_visit(c, ln, bpre, ray.tmin, hit.t, leaf0, leaf1, up);
+                if (leaf0 < 0) break;
+            }
+            if (!done) done = intersect_leaf<AnyHit>(leaf0, lt, ray, tpre, hit) && AnyHit;
+            if (!done && leaf1 < 0) done = intersect_leaf<AnyHit>(leaf1, lt, ray, tpre, hit) && AnyHit;
+            if (done) {
+                store_hit(p.hits, ray_index, hit);
+                ray_index = -1;
+            }
+        }
+    }
+}
+
 using KernelFn = void (*)(KParams);
 
 template <class Bits>
@@ -88,6 +146,21 @@ struct DynamicFetch {
     static constexpr bool persistent = true;
     template <bool A>
     static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits>;
+};
+
+template <class Bits>
+struct WhileWhile {
+    static constexpr const char* name = "stackless_afra_ww";
+    static constexpr bool persistent = false;
+    template <bool A>
+    static constexpr KernelFn kernel = stackless_afra_ww_kernel<A, Bits>;
+};
+template <class Bits>
+struct WhileWhileDynamicFetch {
+    static constexpr const char* name = "stackless_afra_ww_df";
+    static constexpr bool persistent = true;
+    template <bool A>
+    static constexpr KernelFn kernel = stackless_afra_ww_df_kernel<A, Bits>;
 };
 
 // The narrowest bitstack for the tree's depth.
@@ -108,6 +181,8 @@ TraceLaunch launch(const TraceArgs& a) {
 void register_afra_kernels(KernelList& out) {
     out.push_back({OnePerRay<BitStack64>::name, launch<OnePerRay>, false, false});
     out.push_back({DynamicFetch<BitStack64>::name, launch<DynamicFetch>, false, false});
+    out.push_back({WhileWhile<BitStack64>::name, launch<WhileWhile>, false, false});
+    out.push_back({WhileWhileDynamicFetch<BitStack64>::name, launch<WhileWhileDynamicFetch>, false, false});
 }
 
 }  // namespace grove::cuda
