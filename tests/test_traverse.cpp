@@ -384,17 +384,32 @@ TEST(Traverse, CwbvhBoxTestIsConservative) {
 }
 
 // The nearest-first CWBVH traversal (the GPU's ylitie_cwbvh_nearest closest-hit body) against
-// brute force on random scenes and against the binary stack traversal on standard scenes.
+// brute force on random scenes and against the binary stack traversal on standard scenes; and
+// the while-while shape (ylitie_cwbvh_ww's body), bit for bit trace_cwbvh's answers.
 TEST(Traverse, CwbvhNearestFirstAgreesWithTheReference) {
     auto check = [](const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref,
                     const std::string& what) {
         const HostCwbvh w = collapse_cwbvh(b.view());
         ASSERT_LE(w.depth, cwbvh_nearest_max_depth) << what;
-        std::vector<Hit> got(rays.size());
+        const DirectCwbvhLoader ln{w.nodes.data()};
+        const DirectTriLoader lt{w.tris.data()};
+        std::vector<Hit> got(rays.size()), plain(rays.size()), ww(rays.size()), plain_any(rays.size()),
+            ww_any(rays.size());
         cpu::for_each_index(static_cast<int64_t>(rays.size()), [&](int64_t i) {
-            got[i] = trace_cwbvh_nearest(DirectCwbvhLoader{w.nodes.data()}, DirectTriLoader{w.tris.data()}, rays[i]);
+            got[i] = trace_cwbvh_nearest(ln, lt, rays[i]);
+            plain[i] = trace_cwbvh<false>(ln, lt, rays[i]);
+            ww[i] = trace_cwbvh_ww<false>(ln, lt, rays[i]);
+            plain_any[i] = trace_cwbvh<true>(ln, lt, rays[i]);
+            ww_any[i] = trace_cwbvh_ww<true>(ln, lt, rays[i]);
         });
         EXPECT_TRUE(test::same_closest(m, rays, ref, got)) << what;
+        EXPECT_TRUE(test::same_closest(m, rays, ref, plain)) << what;
+        for (size_t i = 0; i < rays.size(); ++i) {
+            ASSERT_EQ(ww[i].prim, plain[i].prim) << what << ", ray " << i;
+            ASSERT_EQ(ww[i].t, plain[i].t) << what << ", ray " << i;
+            ASSERT_EQ(ww_any[i].prim, plain_any[i].prim) << what << ", ray " << i;
+        }
+        EXPECT_TRUE(test::same_occlusion(ref, ww_any)) << what;
     };
     for (uint32_t seed : {41u, 42u}) {
         for (const Mesh& m : {generate_soup(3000, seed), generate_terrain(4000, seed), generate_hairball(3000, seed)}) {

@@ -356,6 +356,57 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
     return hit;
 }
 
+// trace_cwbvh in Aila & Laine's while-while shape: node groups until a node hands back hit
+// leaves, then those leaves. Per ray the same work in the same order (bit for bit its answers);
+// on a GPU the lanes that reach leaves wait at the inner loop's end, so a warp tests its
+// triangles together instead of one lane's at every node.
+template <bool AnyHit, class NodeLoader, class TriLoader>
+GROVE_HD Hit trace_cwbvh_ww(const NodeLoader& load_node, const TriLoader& load_tri, Ray ray) {
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    const uint32_t oct_inv = cwbvh_oct_inv(ray);
+    Hit hit = miss_hit(ray);
+    uint32_t stack_base[traversal_stack_size], stack_bits[traversal_stack_size];
+    int sp = 0;
+    uint32_t node_base = 0, node_bits = 0x80000000u;  // the root, as in trace_cwbvh
+    for (;;) {
+        CwbvhWords n;
+        CwbvhLeaves leaves;
+        leaves.mask = 0;
+        for (;;) {
+            if (node_bits > 0x00FFFFFFu) {
+                const int bit = cw_msb(node_bits);
+                const uint32_t imask = node_bits & 0xFFu;
+                node_bits &= ~(1u << bit);
+                if (node_bits > 0x00FFFFFFu) {
+                    stack_base[sp] = node_base;
+                    stack_bits[sp++] = node_bits;
+                }
+                const uint32_t slot = static_cast<uint32_t>(bit - 24) ^ oct_inv;
+                const uint32_t index = node_base + cw_popc(imask & ((1u << slot) - 1u));
+                n = load_node(static_cast<int32_t>(index));
+                const uint32_t h = cwbvh_children(n, bpre, oct_inv, ray.tmin, hit.t, leaves);
+                node_base = n.w[4];
+                node_bits = (h & 0xFF000000u) | (n.w[3] >> 24);
+                if (leaves.mask) break;
+            }
+            if (node_bits <= 0x00FFFFFFu) {
+                if (sp == 0) return hit;
+                --sp;
+                node_base = stack_base[sp];
+                node_bits = stack_bits[sp];
+            }
+        }
+        if (cwbvh_intersect_leaves<AnyHit>(n, leaves, load_tri, ray, tpre, hit) && AnyHit) return hit;
+        if (node_bits <= 0x00FFFFFFu) {
+            if (sp == 0) return hit;
+            --sp;
+            node_base = stack_base[sp];
+            node_bits = stack_bits[sp];
+        }
+    }
+}
+
 // Closest hit with the children of every node visited nearest first, and stack entries that
 // keep their entry distance, so an entry farther than the hit found since it was pushed is
 // dropped (where trace_cwbvh's node groups keep octant order and no distances). Each node

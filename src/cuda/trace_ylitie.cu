@@ -5,6 +5,9 @@
 //   ylitie_cwbvh_persistent  persistent warps fetching batches of 32 rays from a counter.
 //   ylitie_cwbvh_nearest     closest hit with each node's children nearest first and stack
 //                            entries that keep their distance (culled on pop); beyond the paper.
+//   ylitie_cwbvh_ww          one thread per ray in Aila & Laine's while-while shape
+//                            (trace_cwbvh_ww): node groups until leaves, then the leaves, so a
+//                            warp's triangle tests line up.
 //
 // The bodies are the ones the CPU backend runs (trace_cwbvh, trace_cwbvh_nearest); here only
 // node loads differ (five 16-byte __ldg). The tree comes from the SAH-optimal collapse
@@ -75,6 +78,14 @@ __global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_kernel(KParams p
 }
 
 template <bool AnyHit>
+__global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_ww_kernel(KParams p) {
+    const int i = static_cast<int>(blockIdx.x * blockDim.x + threadIdx.x);
+    if (i >= p.n) return;
+    const Ray r = load_ray(p.rays, i);
+    store_hit(p.hits, i, trace_cwbvh_ww<AnyHit>(LdgCwbvhLoader{p.wide.nodes}, LdgTriLoader{p.wide.tris}, r));
+}
+
+template <bool AnyHit>
 __global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_persistent_kernel(KParams p) {
     for (;;) {
         const int base = warp::fetch_batch(p.counter);  // all 32 lanes, warp-uniform
@@ -97,6 +108,13 @@ struct Persistent {
     static constexpr bool persistent = true;
     template <bool A>
     static constexpr KernelFn kernel = ylitie_cwbvh_persistent_kernel<A>;
+};
+
+struct WhileWhile {
+    static constexpr const char* name = "ylitie_cwbvh_ww";
+    static constexpr bool persistent = false;
+    template <bool A>
+    static constexpr KernelFn kernel = ylitie_cwbvh_ww_kernel<A>;
 };
 
 struct Nearest {
@@ -122,6 +140,7 @@ void register_ylitie_kernels(KernelList& out) {
     out.push_back({OnePerRay::name, launch<OnePerRay>, false, false, true});
     out.push_back({Persistent::name, launch<Persistent>, false, false, true});
     out.push_back({Nearest::name, launch<Nearest>, false, false, true});
+    out.push_back({WhileWhile::name, launch<WhileWhile>, false, false, true});
 }
 
 }  // namespace grove::cuda
