@@ -317,7 +317,44 @@ GROVE_HD uint32_t cwbvh_children(const CwbvhWords& n, const RayBoxPre& pre, uint
 #endif
 }
 
-// Closest hit (or any hit) through the wide tree; the stack holds at most depth - 1 groups.
+// The octant-order traversal's steps on its state: the current node group (node_base + node_bits,
+// the root first as the one hit child of a virtual parent) and a stack of postponed groups, at
+// most depth - 1 of them. Free functions on references, not a struct: a struct holding the
+// stack arrays puts the group in local memory too (ptxas, sm_90).
+GROVE_HD bool cwbvh_has_child(uint32_t node_bits) { return node_bits > 0x00FFFFFFu; }
+
+// The next child of the current group in octant order (its node index); the rest are postponed.
+GROVE_HD int32_t cwbvh_take_child(uint32_t& node_base, uint32_t& node_bits, uint32_t oct_inv, uint32_t* stack_base,
+                                  uint32_t* stack_bits, int& sp) {
+    const int bit = cw_msb(node_bits);
+    const uint32_t imask = node_bits & 0xFFu;
+    node_bits &= ~(1u << bit);
+    if (node_bits > 0x00FFFFFFu) {
+        stack_base[sp] = node_base;
+        stack_bits[sp++] = node_bits;
+    }
+    const uint32_t slot = static_cast<uint32_t>(bit - 24) ^ oct_inv;
+    return static_cast<int32_t>(node_base + cw_popc(imask & ((1u << slot) - 1u)));
+}
+
+// Node n, whose children hit as `h` (cwbvh_children), becomes the current group.
+GROVE_HD void cwbvh_enter(uint32_t& node_base, uint32_t& node_bits, const CwbvhWords& n, uint32_t h) {
+    node_base = n.w[4];
+    node_bits = (h & 0xFF000000u) | (n.w[3] >> 24);
+}
+
+// With no child left in the current group, the newest postponed one; false when none is.
+GROVE_HD bool cwbvh_refill(uint32_t& node_base, uint32_t& node_bits, const uint32_t* stack_base,
+                           const uint32_t* stack_bits, int& sp) {
+    if (node_bits > 0x00FFFFFFu) return true;
+    if (sp == 0) return false;
+    --sp;
+    node_base = stack_base[sp];
+    node_bits = stack_bits[sp];
+    return true;
+}
+
+// Closest hit (or any hit) through the wide tree, children in octant order.
 template <bool AnyHit, class NodeLoader, class TriLoader>
 GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri, Ray ray) {
     const RayBoxPre bpre = make_ray_box_pre(ray);
@@ -326,34 +363,16 @@ GROVE_HD Hit trace_cwbvh(const NodeLoader& load_node, const TriLoader& load_tri,
     Hit hit = miss_hit(ray);
     uint32_t stack_base[traversal_stack_size], stack_bits[traversal_stack_size];
     int sp = 0;
-    // The root, as the one hit child of a virtual parent with imask 0.
     uint32_t node_base = 0, node_bits = 0x80000000u;
     for (;;) {
-        if (node_bits > 0x00FFFFFFu) {
-            const int bit = cw_msb(node_bits);
-            const uint32_t imask = node_bits & 0xFFu;
-            node_bits &= ~(1u << bit);
-            if (node_bits > 0x00FFFFFFu) {
-                stack_base[sp] = node_base;
-                stack_bits[sp++] = node_bits;
-            }
-            const uint32_t slot = static_cast<uint32_t>(bit - 24) ^ oct_inv;
-            const uint32_t index = node_base + cw_popc(imask & ((1u << slot) - 1u));
-            const CwbvhWords n = load_node(static_cast<int32_t>(index));
+        if (cwbvh_has_child(node_bits)) {
+            const CwbvhWords n = load_node(cwbvh_take_child(node_base, node_bits, oct_inv, stack_base, stack_bits, sp));
             CwbvhLeaves leaves;
-            const uint32_t h = cwbvh_children(n, bpre, oct_inv, ray.tmin, hit.t, leaves);
-            node_base = n.w[4];
-            node_bits = (h & 0xFF000000u) | (n.w[3] >> 24);
+            cwbvh_enter(node_base, node_bits, n, cwbvh_children(n, bpre, oct_inv, ray.tmin, hit.t, leaves));
             if (cwbvh_intersect_leaves<AnyHit>(n, leaves, load_tri, ray, tpre, hit) && AnyHit) return hit;
         }
-        if (node_bits <= 0x00FFFFFFu) {
-            if (sp == 0) break;
-            --sp;
-            node_base = stack_base[sp];
-            node_bits = stack_bits[sp];
-        }
+        if (!cwbvh_refill(node_base, node_bits, stack_base, stack_bits, sp)) return hit;
     }
-    return hit;
 }
 
 // trace_cwbvh in Aila & Laine's while-while shape: node groups until a node hands back hit
@@ -368,42 +387,21 @@ GROVE_HD Hit trace_cwbvh_ww(const NodeLoader& load_node, const TriLoader& load_t
     Hit hit = miss_hit(ray);
     uint32_t stack_base[traversal_stack_size], stack_bits[traversal_stack_size];
     int sp = 0;
-    uint32_t node_base = 0, node_bits = 0x80000000u;  // the root, as in trace_cwbvh
+    uint32_t node_base = 0, node_bits = 0x80000000u;
     for (;;) {
         CwbvhWords n;
         CwbvhLeaves leaves;
         leaves.mask = 0;
         for (;;) {
-            if (node_bits > 0x00FFFFFFu) {
-                const int bit = cw_msb(node_bits);
-                const uint32_t imask = node_bits & 0xFFu;
-                node_bits &= ~(1u << bit);
-                if (node_bits > 0x00FFFFFFu) {
-                    stack_base[sp] = node_base;
-                    stack_bits[sp++] = node_bits;
-                }
-                const uint32_t slot = static_cast<uint32_t>(bit - 24) ^ oct_inv;
-                const uint32_t index = node_base + cw_popc(imask & ((1u << slot) - 1u));
-                n = load_node(static_cast<int32_t>(index));
-                const uint32_t h = cwbvh_children(n, bpre, oct_inv, ray.tmin, hit.t, leaves);
-                node_base = n.w[4];
-                node_bits = (h & 0xFF000000u) | (n.w[3] >> 24);
+            if (cwbvh_has_child(node_bits)) {
+                n = load_node(cwbvh_take_child(node_base, node_bits, oct_inv, stack_base, stack_bits, sp));
+                cwbvh_enter(node_base, node_bits, n, cwbvh_children(n, bpre, oct_inv, ray.tmin, hit.t, leaves));
                 if (leaves.mask) break;
             }
-            if (node_bits <= 0x00FFFFFFu) {
-                if (sp == 0) return hit;
-                --sp;
-                node_base = stack_base[sp];
-                node_bits = stack_bits[sp];
-            }
+            if (!cwbvh_refill(node_base, node_bits, stack_base, stack_bits, sp)) return hit;
         }
         if (cwbvh_intersect_leaves<AnyHit>(n, leaves, load_tri, ray, tpre, hit) && AnyHit) return hit;
-        if (node_bits <= 0x00FFFFFFu) {
-            if (sp == 0) return hit;
-            --sp;
-            node_base = stack_base[sp];
-            node_bits = stack_bits[sp];
-        }
+        if (!cwbvh_refill(node_base, node_bits, stack_base, stack_bits, sp)) return hit;
     }
 }
 

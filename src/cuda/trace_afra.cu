@@ -36,16 +36,23 @@ struct KParams {
     int* counter;
 };
 
-template <bool AnyHit, class Bits>
+// One thread per ray: the step loop, or the while-while shape.
+template <bool AnyHit, class Bits, bool WhileWhile>
 __global__ void __launch_bounds__(warp::max_block) stackless_afra_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     const int stride = gridDim.x * blockDim.x;
-    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
-        store_hit(p.hits, i, trace_stackless_afra<AnyHit, Bits>(ln, lt, load_ray(p.rays, i)));
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride) {
+        const Ray r = load_ray(p.rays, i);
+        store_hit(p.hits, i,
+                  WhileWhile ? trace_stackless_afra_ww<AnyHit, Bits>(ln, lt, r)
+                             : trace_stackless_afra<AnyHit, Bits>(ln, lt, r));
+    }
 }
 
-template <bool AnyHit, class Bits>
+// Persistent + dynamic fetch. A round is one node step (the warp votes after every node) or,
+// WhileWhile, inner nodes until leaves and then the leaves (a vote per such round).
+template <bool AnyHit, class Bits, bool WhileWhile>
 __global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
@@ -54,53 +61,10 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KPar
     RayTriPre tpre{};
     Hit hit{};
     AfraCursor<Bits> c;
-    int ray_index = -1;      // the lane's ray, -1 = none
-    bool exhausted = false;  // warp-uniform: the counter has passed n
-    for (;;) {
-        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
-            ray = load_ray(p.rays, ray_index);
-            bpre = make_ray_box_pre(ray);
-            tpre = make_ray_tri_pre(ray);
-            hit = miss_hit(ray);
-            c = AfraCursor<Bits>{};
-        }
-        // Ends once no lane holds a ray; the counter has then passed n (an empty warp that is
-        // not exhausted always fetches, and lane 0 gets a ray unless base >= n).
-        if (!__any_sync(kFull, ray_index >= 0)) break;
-        // Node steps until too few lanes are left (all of them once nothing is left to fetch).
-        for (;;) {
-            if (ray_index >= 0 && !stackless_afra_step<AnyHit>(c, ln, lt, ray, bpre, tpre, hit)) {
-                store_hit(p.hits, ray_index, hit);
-                ray_index = -1;
-            }
-            const int live = __popc(__ballot_sync(kFull, ray_index >= 0));
-            if (live == 0 || (!exhausted && live < kFetchThreshold)) break;
-        }
-    }
-}
-
-template <bool AnyHit, class Bits>
-__global__ void __launch_bounds__(warp::max_block) stackless_afra_ww_kernel(KParams p) {
-    const LdgNodeLoader ln{p.bvh.nodes};
-    const LdgTriLoader lt{p.bvh.tris};
-    const int stride = gridDim.x * blockDim.x;
-    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
-        store_hit(p.hits, i, trace_stackless_afra_ww<AnyHit, Bits>(ln, lt, load_ray(p.rays, i)));
-}
-
-template <bool AnyHit, class Bits>
-__global__ void __launch_bounds__(warp::max_block) stackless_afra_ww_df_kernel(KParams p) {
-    const LdgNodeLoader ln{p.bvh.nodes};
-    const LdgTriLoader lt{p.bvh.tris};
-    Ray ray{};
-    RayBoxPre bpre{};
-    RayTriPre tpre{};
-    Hit hit{};
-    AfraCursor<Bits> c;
-    int32_t leaf0 = 0, leaf1 = 0, up = 0;
-    bool entered = true;     // false: backtrack before the next visit
-    int ray_index = -1;      // the lane's ray, -1 = none
-    bool exhausted = false;  // warp-uniform: the counter has passed n
+    int32_t leaf0 = 0, leaf1 = 0, up = 0;  // WhileWhile only
+    bool entered = true;                   // WhileWhile: false = backtrack before the next visit
+    int ray_index = -1;                    // the lane's ray, -1 = none
+    bool exhausted = false;                // warp-uniform: the counter has passed n
     for (;;) {
         if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
             ray = load_ray(p.rays, ray_index);
@@ -110,22 +74,37 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_ww_df_kernel(K
             c = AfraCursor<Bits>{};
             entered = true;
         }
-        if (!__any_sync(kFull, ray_index >= 0)) break;  // the counter has passed n (see above)
-        if (ray_index >= 0) {  // one while-while round: inner nodes until leaves, then the leaves
-            bool done = false;
-            for (;;) {
-                if (!entered && !afra_backtrack<AnyHit>(c, ln, bpre, ray.tmin, hit.t, up)) {
-                    done = true;
-                    break;
+        // Ends once no lane holds a ray; the counter has then passed n (an empty warp that is
+        // not exhausted always fetches, and lane 0 gets a ray unless base >= n).
+        if (!__any_sync(kFull, ray_index >= 0)) break;
+        if constexpr (WhileWhile) {
+            if (ray_index >= 0) {
+                bool done = false;
+                for (;;) {
+                    if (!entered && !afra_backtrack<AnyHit>(c, ln, bpre, ray.tmin, hit.t, up)) {
+                        done = true;
+                        break;
+                    }
+                    entered = afra_visit(c, ln, bpre, ray.tmin, hit.t, leaf0, leaf1, up);
+                    if (leaf0 < 0) break;
                 }
-                entered = afra_visit(c, ln, bpre, ray.tmin, hit.t, leaf0, leaf1, up);
-                if (leaf0 < 0) break;
+                if (!done) done = intersect_leaf<AnyHit>(leaf0, lt, ray, tpre, hit) && AnyHit;
+                if (!done && leaf1 < 0) done = intersect_leaf<AnyHit>(leaf1, lt, ray, tpre, hit) && AnyHit;
+                if (done) {
+                    store_hit(p.hits, ray_index, hit);
+                    ray_index = -1;
+                }
             }
-            if (!done) done = intersect_leaf<AnyHit>(leaf0, lt, ray, tpre, hit) && AnyHit;
-            if (!done && leaf1 < 0) done = intersect_leaf<AnyHit>(leaf1, lt, ray, tpre, hit) && AnyHit;
-            if (done) {
-                store_hit(p.hits, ray_index, hit);
-                ray_index = -1;
+            // the vote on a refill is at the loop head
+        } else {
+            // Node steps until too few lanes are left (all of them once nothing is left to fetch).
+            for (;;) {
+                if (ray_index >= 0 && !stackless_afra_step<AnyHit>(c, ln, lt, ray, bpre, tpre, hit)) {
+                    store_hit(p.hits, ray_index, hit);
+                    ray_index = -1;
+                }
+                const int live = __popc(__ballot_sync(kFull, ray_index >= 0));
+                if (live == 0 || (!exhausted && live < kFetchThreshold)) break;
             }
         }
     }
@@ -138,29 +117,28 @@ struct OnePerRay {
     static constexpr const char* name = "stackless_afra";
     static constexpr bool persistent = false;
     template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits>;
+    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits, false>;
 };
 template <class Bits>
 struct DynamicFetch {
     static constexpr const char* name = "stackless_afra_df";
     static constexpr bool persistent = true;
     template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits>;
+    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits, false>;
 };
-
 template <class Bits>
 struct WhileWhile {
     static constexpr const char* name = "stackless_afra_ww";
     static constexpr bool persistent = false;
     template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_ww_kernel<A, Bits>;
+    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits, true>;
 };
 template <class Bits>
 struct WhileWhileDynamicFetch {
     static constexpr const char* name = "stackless_afra_ww_df";
     static constexpr bool persistent = true;
     template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_ww_df_kernel<A, Bits>;
+    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits, true>;
 };
 
 // The narrowest bitstack for the tree's depth.
