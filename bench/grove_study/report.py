@@ -363,7 +363,13 @@ def fig_kernels(data: Data, out: Path, figures: list) -> None:
     for (fam, mode), recs in sorted(fams.items(), key=lambda kv: (order[kv[0][0]], order[kv[0][1]])):
         rows = list(OrderedDict.fromkeys((r["_device"], r["scene"]) for r in recs))
         cols = [t for t in ("primary", "ao", "diffuse") if any(r["ray_type"] == t for r in recs)]
-        kernels = list(OrderedDict.fromkeys(data.kernel_label(r) for r in recs))
+        # Boxes grouped by tree (and image size), each group in one kernel order (first seen).
+        rank = {k: i for i, k in enumerate(OrderedDict.fromkeys(r["kernel"] for r in recs))}
+        sort_key = {}
+        for r in recs:
+            sort_key.setdefault(data.kernel_label(r), (str(r.get("builder")), r.get("width") or 0, r.get("height") or 0,
+                                                       r.get("samples") or 0, rank[r["kernel"]]))
+        kernels = sorted(sort_key, key=sort_key.get)
         fig, axes = plt.subplots(len(rows), len(cols), figsize=(max(3.2, 0.55 * len(kernels) + 1.2) * len(cols),
                                                                 2.6 * len(rows) + 0.6), squeeze=False,
                                  layout="constrained")
