@@ -57,6 +57,21 @@ def test_study_counts(tmp_path, fixture_doc):
     assert any("meta.study" in e for e in errs)
 
 
+def test_cut_off_parts(tmp_path, fixture_doc):
+    # Only the last part of an incomplete study may be cut off, and meta.complete must agree.
+    doc = copy.deepcopy(fixture_doc)
+    doc["meta"]["study"]["parts"][-1]["complete"] = False
+    assert check.check_file(write(tmp_path, doc))  # cut off, yet the study says complete
+    doc["meta"]["study"]["complete"] = False
+    doc["meta"]["complete"] = False
+    assert check.check_file(write(tmp_path, doc)) == []
+    doc["meta"]["complete"] = True
+    assert any("meta.complete" in e for e in check.check_file(write(tmp_path, doc)))
+    doc["meta"]["complete"] = False
+    doc["meta"]["study"]["parts"][0]["complete"] = False
+    assert any("incomplete" in e for e in check.check_file(write(tmp_path, doc)))
+
+
 def test_main_exit_codes(tmp_path, fixture_doc, capsys):
     assert check.main([str(FIXTURE)]) == 0
     assert check.main([str(FIXTURE), str(tmp_path / "missing.json")]) == 1
