@@ -120,6 +120,10 @@ if(GROVE_CLI)
     tomlplusplus::tomlplusplus)
   target_compile_definitions(grove_cli PRIVATE GROVE_PYTHON_DEFAULT="${GROVE_PYTHON}")
   target_compile_options(grove_cli PRIVATE ${GROVE_HOST_FLAGS})
+  # A SIMT cost model of the traversal shapes (bench/analysis): counts on the CPU, no GPU.
+  add_executable(grove_warp_model bench/analysis/warp_model.cpp)
+  target_link_libraries(grove_warp_model PRIVATE grove CLI11::CLI11)
+  target_compile_options(grove_warp_model PRIVATE ${GROVE_HOST_FLAGS})
 endif()
 
 if(GROVE_TESTS)

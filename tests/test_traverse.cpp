@@ -568,5 +568,6 @@ TEST(Traverse, StacklessAfraCacheSizesAgree) {
         check_afra_cache<1>(*m, b, rays, ref);
         check_afra_cache<2>(*m, b, rays, ref);
         check_afra_cache<3>(*m, b, rays, ref);
+        check_afra_cache<4>(*m, b, rays, ref);  // the while-while GPU kernels' size
     }
 }

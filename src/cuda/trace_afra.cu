@@ -7,14 +7,20 @@
 //                         rays (Aila & Laine's dynamic fetch on the stackless body).
 //   stackless_afra_ww     one thread per ray, the core body in Aila & Laine's while-while shape
 //                         (trace_stackless_afra_ww): inner nodes until leaves, then the leaves,
-//                         so a warp's leaf tests line up instead of one lane's per node step.
+//                         so a warp's leaf tests line up instead of one lane's per node step;
+//                         and a 4-entry flag cache (the step kernels keep 2).
 //   stackless_afra_ww_df  the same with dynamic fetch: one while-while round per lane, then the
 //                         warp votes on a refill (where stackless_afra_df votes at every node).
 //
+// Why 4 entries for the while-while pair: a SIMT cost model on the CPU (per warp of 32 rays,
+// conference, SAH) puts the step loop with 2 entries at 0.69x the stack kernel's while-while,
+// the while-while shape at 0.72x with 2 entries, 0.80x with 3 and 0.89x with 4. ptxas: 64
+// registers for closest hit (56 with 2), 48 for any hit (unchanged), no spills (64-bit bitstack).
+//
 // The state is a 64- or 128-bit bitstack (chosen by the tree's depth), a node index and a
-// two-entry register cache of pending flags (AfraCursor): no local-memory stack. Under ITS: every vote is over the full
-// warp from warp-uniform control flow with an explicit predicate ("holds a ray"), as in trace_aila.cu; no shared
-// memory.
+// register cache of pending flags (AfraCursor, 2 or 4 entries): no local-memory stack.
+// Under ITS: every vote is over the full warp from warp-uniform control flow with an explicit
+// predicate ("holds a ray"), as in trace_aila.cu; no shared memory.
 #include <string>
 
 #include "grove/error.hpp"
@@ -37,7 +43,7 @@ struct KParams {
 };
 
 // One thread per ray: the step loop, or the while-while shape.
-template <bool AnyHit, class Bits, bool WhileWhile>
+template <bool AnyHit, class Bits, bool WhileWhile, int Cached>
 __global__ void __launch_bounds__(warp::max_block) stackless_afra_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
@@ -45,14 +51,14 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_kernel(KParams
     for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride) {
         const Ray r = load_ray(p.rays, i);
         store_hit(p.hits, i,
-                  WhileWhile ? trace_stackless_afra_ww<AnyHit, Bits>(ln, lt, r)
-                             : trace_stackless_afra<AnyHit, Bits>(ln, lt, r));
+                  WhileWhile ? trace_stackless_afra_ww<AnyHit, Bits, Cached>(ln, lt, r)
+                             : trace_stackless_afra<AnyHit, Bits, Cached>(ln, lt, r));
     }
 }
 
 // Persistent + dynamic fetch. A round is one node step (the warp votes after every node) or,
 // WhileWhile, inner nodes until leaves and then the leaves (a vote per such round).
-template <bool AnyHit, class Bits, bool WhileWhile>
+template <bool AnyHit, class Bits, bool WhileWhile, int Cached>
 __global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
@@ -60,7 +66,7 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KPar
     RayBoxPre bpre{};
     RayTriPre tpre{};
     Hit hit{};
-    AfraCursor<Bits> c;
+    AfraCursor<Bits, Cached> c;
     int32_t leaf0 = 0, leaf1 = 0, up = 0;  // WhileWhile only
     bool entered = true;                   // WhileWhile: false = backtrack before the next visit
     int ray_index = -1;                    // the lane's ray, -1 = none
@@ -71,7 +77,7 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KPar
             bpre = make_ray_box_pre(ray);
             tpre = make_ray_tri_pre(ray);
             hit = miss_hit(ray);
-            c = AfraCursor<Bits>{};
+            c = AfraCursor<Bits, Cached>{};
             entered = true;
         }
         // Ends once no lane holds a ray; the counter has then passed n (an empty warp that is
@@ -117,28 +123,28 @@ struct OnePerRay {
     static constexpr const char* name = "stackless_afra";
     static constexpr bool persistent = false;
     template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits, false>;
+    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits, false, 2>;
 };
 template <class Bits>
 struct DynamicFetch {
     static constexpr const char* name = "stackless_afra_df";
     static constexpr bool persistent = true;
     template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits, false>;
+    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits, false, 2>;
 };
 template <class Bits>
 struct WhileWhile {
     static constexpr const char* name = "stackless_afra_ww";
     static constexpr bool persistent = false;
     template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits, true>;
+    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits, true, 4>;
 };
 template <class Bits>
 struct WhileWhileDynamicFetch {
     static constexpr const char* name = "stackless_afra_ww_df";
     static constexpr bool persistent = true;
     template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits, true>;
+    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits, true, 4>;
 };
 
 // The narrowest bitstack for the tree's depth.

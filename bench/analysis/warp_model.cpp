@@ -1,0 +1,341 @@
+// grove_warp_model: what a warp of 32 rays costs each traversal shape, counted on the CPU.
+//
+// Records every ray's steps (node visits, triangles tested, backtracking loads) with the core
+// bodies, then replays warps of 32 lanes under a SIMT cost model: a warp pays for a code block
+// whenever any of its lanes runs it, the most expensive lane setting the price. It compares
+//   - per-ray traversal with a warp-packet traversal (one shared stack, a child entered when any
+//     lane hits it), on 32x1 rows and 8x4 tiles of primary rays;
+//   - the stack traversal and Afra's bitstack traversal (flag caches of 2, 3, 4 entries), each
+//     as a step loop (leaves tested at the node that finds them) and in Aila & Laine's
+//     while-while shape (inner nodes until every lane has leaves, then the leaves).
+// A model, not a measurement: it predicts ratios between shapes, for choosing what to run on a
+// GPU. Costs per unit: node visit 1, triangle --tri-cost, backtrack 0.5 (stack pop 0.3), node
+// load while climbing 0.6.
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "grove/grove.hpp"
+#include "src/core/stackless_afra.hpp"
+
+using namespace grove;
+
+namespace {
+
+struct Step {
+    int tris = 0;        // triangles of the hit leaves tested at this visit
+    bool back = false;   // nothing entered: a pop (stack) or a backtrack (Afra) follows
+    bool pop = false;    // that is a stack pop
+    int back_loads = 0;  // node loads of that backtrack (Afra's climbs)
+};
+using Steps = std::vector<Step>;
+
+struct CountingLoader {
+    const BvhNode* nodes;
+    int* loads;
+    BvhNode operator()(int32_t i) const {
+        ++*loads;
+        return nodes[i];
+    }
+};
+
+Steps record_stack(const HostBvh& b, const Ray& ray, int* node_loads = nullptr, int* tri_tests = nullptr) {
+    Steps out;
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    Hit hit = miss_hit(ray);
+    const DirectTriLoader lt{b.tris.data()};
+    std::vector<int32_t> stack;
+    int32_t cur = 0;
+    for (;;) {
+        const BvhNode& n = b.nodes[cur];
+        if (node_loads) ++*node_loads;
+        float t0, t1;
+        const int m = test_children_scalar(n, bpre, ray.tmin, hit.t, t0, t1);
+        Step st;
+        int32_t next[2];
+        int k = 0;
+        const bool first0 = m == 1 || (m == 3 && t0 <= t1);
+        const int32_t a = first0 ? n.child[0] : n.child[1], c = first0 ? n.child[1] : n.child[0];
+        for (int s = 0; s < 2; ++s) {
+            const int32_t r = s ? c : a;
+            if (!(s ? m == 3 : m != 0)) continue;
+            if (is_leaf_ref(r)) {
+                st.tris += leaf_count(r);
+                intersect_leaf<false>(r, lt, ray, tpre, hit);
+            } else {
+                next[k++] = r;
+            }
+        }
+        bool done = false;
+        if (k == 2) {
+            stack.push_back(next[1]);
+            cur = next[0];
+        } else if (k == 1) {
+            cur = next[0];
+        } else {
+            st.back = st.pop = true;
+            if (stack.empty())
+                done = true;
+            else {
+                cur = stack.back();
+                stack.pop_back();
+            }
+        }
+        if (tri_tests) *tri_tests += st.tris;
+        out.push_back(st);
+        if (done) return out;
+    }
+}
+
+template <int Cached>
+Steps record_afra(const HostBvh& b, const Ray& ray) {
+    Steps out;
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    Hit hit = miss_hit(ray);
+    AfraCursor<BitStack128, Cached> c;
+    int loads = 0;
+    const CountingLoader ln{b.nodes.data(), &loads};
+    const DirectTriLoader lt{b.tris.data()};
+    for (;;) {
+        int32_t l0, l1, up;
+        const bool entered = afra_visit(c, ln, bpre, ray.tmin, hit.t, l0, l1, up);
+        Step st;
+        st.back = !entered;
+        if (l0 < 0) {
+            st.tris += leaf_count(l0);
+            intersect_leaf<false>(l0, lt, ray, tpre, hit);
+        }
+        if (l1 < 0) {
+            st.tris += leaf_count(l1);
+            intersect_leaf<false>(l1, lt, ray, tpre, hit);
+        }
+        bool done = false;
+        if (!entered) {
+            const int before = loads;
+            done = !afra_backtrack<false>(c, ln, bpre, ray.tmin, hit.t, up);
+            st.back_loads = loads - before;
+        }
+        out.push_back(st);
+        if (done) return out;
+    }
+}
+
+struct Costs {
+    double visit = 1.0, tri = 1.5, back = 0.5, pop = 0.3, climb = 0.6;
+    double backtrack(const Step& s) const { return (s.pop ? pop : back) + s.back_loads * climb; }
+};
+
+// Step loop: every live lane runs one step per warp iteration.
+double cost_step_loop(const std::vector<Steps>& lanes, const Costs& k) {
+    std::vector<size_t> at(lanes.size(), 0);
+    double cost = 0;
+    for (;;) {
+        bool live = false;
+        int tris = 0;
+        double back = 0;
+        for (size_t i = 0; i < lanes.size(); ++i) {
+            if (at[i] >= lanes[i].size()) continue;
+            live = true;
+            const Step& s = lanes[i][at[i]++];
+            tris = std::max(tris, s.tris);
+            if (s.back) back = std::max(back, k.backtrack(s));
+        }
+        if (!live) return cost;
+        cost += k.visit + tris * k.tri + back;
+    }
+}
+
+// While-while: visits (each with the backtrack after it) until every live lane holds leaves,
+// then one leaf phase priced by the lane with the most triangles.
+double cost_while_while(const std::vector<Steps>& lanes, const Costs& k) {
+    std::vector<size_t> at(lanes.size(), 0);
+    std::vector<int> pending(lanes.size(), 0);
+    double cost = 0;
+    for (;;) {
+        bool live = false;
+        for (size_t i = 0; i < lanes.size(); ++i) live |= at[i] < lanes[i].size();
+        if (!live) return cost;
+        for (;;) {
+            bool inner = false;
+            double back = 0;
+            for (size_t i = 0; i < lanes.size(); ++i) {
+                if (pending[i] || at[i] >= lanes[i].size()) continue;
+                inner = true;
+                const Step& s = lanes[i][at[i]++];
+                if (s.back) back = std::max(back, k.backtrack(s));
+                pending[i] = s.tris;
+            }
+            if (!inner) break;
+            cost += k.visit + back;
+        }
+        int tris = 0;
+        for (int& p : pending) {
+            tris = std::max(tris, p);
+            p = 0;
+        }
+        cost += tris * k.tri;
+    }
+}
+
+double lane_work(const Steps& s, const Costs& k) {
+    double w = 0;
+    for (const Step& x : s) w += k.visit + x.tris * k.tri + (x.back ? k.backtrack(x) : 0.0);
+    return w;
+}
+
+// Warp-packet traversal: node visits and triangle rounds of the whole warp.
+void packet(const HostBvh& b, const std::vector<Ray>& rays, int& visits, int& tri_rounds) {
+    const size_t w = rays.size();
+    std::vector<RayBoxPre> bp(w);
+    std::vector<RayTriPre> tp(w);
+    std::vector<Hit> hit(w);
+    for (size_t i = 0; i < w; ++i) {
+        bp[i] = make_ray_box_pre(rays[i]);
+        tp[i] = make_ray_tri_pre(rays[i]);
+        hit[i] = miss_hit(rays[i]);
+    }
+    const DirectTriLoader lt{b.tris.data()};
+    std::vector<int32_t> stack{0};
+    while (!stack.empty()) {
+        const BvhNode& n = b.nodes[stack.back()];
+        stack.pop_back();
+        ++visits;
+        std::vector<int> masks(w);
+        bool want[2] = {false, false};
+        int vote0 = 0;  // lanes that would take child 0 first, minus those that would take child 1
+        for (size_t i = 0; i < w; ++i) {
+            float t0, t1;
+            const int m = test_children_scalar(n, bp[i], rays[i].tmin, hit[i].t, t0, t1);
+            masks[i] = m;
+            want[0] |= (m & 1) != 0;
+            want[1] |= (m & 2) != 0;
+            vote0 += m == 3 ? (t0 <= t1 ? 1 : -1) : m == 1 ? 1 : m == 2 ? -1 : 0;
+        }
+        const int first = vote0 >= 0 ? 0 : 1;
+        int32_t inner[2];
+        int k = 0;
+        for (int side : {first, 1 - first}) {
+            if (!want[side]) continue;
+            const int32_t r = n.child[side];
+            if (!is_leaf_ref(r)) {
+                inner[k++] = r;
+                continue;
+            }
+            tri_rounds += leaf_count(r);
+            for (size_t i = 0; i < w; ++i)
+                if ((masks[i] >> side) & 1) intersect_leaf<false>(r, lt, rays[i], tp[i], hit[i]);
+        }
+        for (int s = k - 1; s >= 0; --s) stack.push_back(inner[s]);
+    }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"grove_warp_model: a SIMT cost model of traversal shapes per warp of 32 rays (CPU)"};
+    std::string scene = "conference", builder = "sah";
+    int leaf = 4, view = 0, width = 1024, height = 768, every = 9, spp = 4;
+    Costs costs;
+    app.add_option("scene", scene, "standard scene, file or generator spec");
+    app.add_option("--builder", builder, "lbvh or sah");
+    app.add_option("--leaf-size", leaf, "largest leaf");
+    app.add_option("--view", view, "camera view");
+    app.add_option("--width", width);
+    app.add_option("--height", height);
+    app.add_option("--every", every, "model one warp in this many");
+    app.add_option("--spp", spp, "diffuse rays per primary hit");
+    app.add_option("--tri-cost", costs.tri, "cost of a triangle test against a node visit");
+    CLI11_PARSE(app, argc, argv);
+    try {
+        const Scene s = load_scene(scene);
+        BuildConfig cfg;
+        cfg.builder = parse_builder(builder);
+        cfg.max_leaf_size = leaf;
+        const HostBvh b = build_bvh_cpu(s.mesh.view(), cfg);
+        if (view < 0 || view >= static_cast<int>(s.views.size())) throw Error("no view " + std::to_string(view));
+        const std::vector<Ray> primary =
+            generate_primary_rays(make_camera(s.views[view], width, height, s.near_t, s.far_t));
+        std::printf("%s (%s tree, leaves of up to %d), view %d, %dx%d; one warp in %d\n\n", s.name.c_str(),
+                    builder.c_str(), leaf, view, width, height, every);
+
+        std::printf("Primary rays, per warp: per-ray traversal against a warp packet\n");
+        std::printf("%-10s %20s %20s %20s\n", "warp", "mean lane nodes/tris", "slowest lane", "packet visits/rounds");
+        for (const bool tiles : {false, true}) {
+            const int tw = tiles ? 8 : 32, th = tiles ? 4 : 1;
+            double mean_n = 0, mean_t = 0, max_n = 0, max_t = 0, pk_n = 0, pk_t = 0;
+            int warps = 0;
+            for (int y = 0; y + th <= height; y += th)
+                for (int x = 0; x + tw <= width; x += tw) {
+                    if ((x / tw + y / th) % every) continue;
+                    std::vector<Ray> w;
+                    for (int k = 0; k < 32; ++k)
+                        w.push_back(primary[static_cast<size_t>(y + k / tw) * width + x + k % tw]);
+                    int mn = 0, mt = 0;
+                    for (const Ray& r : w) {
+                        int nl = 0, tt = 0;
+                        record_stack(b, r, &nl, &tt);
+                        mean_n += nl / 32.0;
+                        mean_t += tt / 32.0;
+                        mn = std::max(mn, nl);
+                        mt = std::max(mt, tt);
+                    }
+                    int pv = 0, pr = 0;
+                    packet(b, w, pv, pr);
+                    max_n += mn;
+                    max_t += mt;
+                    pk_n += pv;
+                    pk_t += pr;
+                    ++warps;
+                }
+            std::printf("%-10s %9.1f / %-9.1f %9.1f / %-9.1f %9.1f / %-9.1f\n", tiles ? "8x4 tile" : "32x1 row",
+                        mean_n / warps, mean_t / warps, max_n / warps, max_t / warps, pk_n / warps, pk_t / warps);
+        }
+
+        std::vector<Hit> ph(primary.size());
+        trace_cpu(b.view(), primary.data(), ph.data(), static_cast<int64_t>(ph.size()), false);
+        SecondaryParams sp = secondary_params(s, RayType::diffuse, static_cast<uint32_t>(view));
+        sp.samples = spp;
+        const std::vector<Ray> diffuse = generate_secondary_rays(s.mesh.view(), primary, ph, sp);
+        std::printf(
+            "\nSIMT cost per warp (32 consecutive rays), closest hit; speed against the stack's while-while\n"
+            "shape (aila_while_while), and the while-while shape's SIMT efficiency (mean lane work / cost)\n");
+        std::printf("%-8s %-22s %10s %11s %10s %10s %10s\n", "rays", "traversal", "step loop", "while-while",
+                    "speed step", "speed ww", "efficiency");
+        for (const bool diff : {false, true}) {
+            const std::vector<Ray>& rays = diff ? diffuse : primary;
+            struct Shape {
+                const char* name;
+                Steps (*rec)(const HostBvh&, const Ray&);
+            };
+            const Shape shapes[] = {{"stack", [](const HostBvh& t, const Ray& r) { return record_stack(t, r); }},
+                                    {"afra, 2-entry cache", record_afra<2>},
+                                    {"afra, 3-entry cache", record_afra<3>},
+                                    {"afra, 4-entry cache", record_afra<4>}};
+            double stack_ww = 0;
+            for (const Shape& sh : shapes) {
+                double step = 0, ww = 0, work = 0;
+                int warps = 0;
+                for (size_t base = 0; base + 32 <= rays.size(); base += 32 * static_cast<size_t>(every)) {
+                    std::vector<Steps> lanes;
+                    for (int i = 0; i < 32; ++i) {
+                        lanes.push_back(sh.rec(b, rays[base + i]));
+                        work += lane_work(lanes.back(), costs) / 32.0;
+                    }
+                    step += cost_step_loop(lanes, costs);
+                    ww += cost_while_while(lanes, costs);
+                    ++warps;
+                }
+                if (&sh == &shapes[0]) stack_ww = ww;
+                std::printf("%-8s %-22s %10.1f %11.1f %10.2f %10.2f %10.2f\n", diff ? "diffuse" : "primary", sh.name,
+                            step / warps, ww / warps, stack_ww / step, stack_ww / ww, work / ww);
+            }
+        }
+    } catch (const Error& e) {
+        std::fprintf(stderr, "grove_warp_model: error: %s\n", e.what());
+        return 1;
+    }
+}
