@@ -22,6 +22,9 @@ add_test(NAME cli_errors COMMAND ${CMAKE_COMMAND} -DGROVE=$<TARGET_FILE:grove_cl
 # The 8-wide collapse from the CLI on the embedded default scene, with both structural checks.
 add_test(NAME cli_build_cwbvh COMMAND grove_cli build --builder sah --cwbvh --validate --device cpu)
 set_tests_properties(cli_build_cwbvh PROPERTIES PASS_REGULAR_EXPRESSION "cwbvh check  ok" TIMEOUT 120)
+# The SIMT cost model runs end to end on a generated scene (its figures are not checked).
+add_test(NAME warp_model COMMAND grove_warp_model terrain:20000 --width 64 --height 32 --every 1)
+set_tests_properties(warp_model PROPERTIES PASS_REGULAR_EXPRESSION "diffuse +afra, 4-entry cache" TIMEOUT 120)
 
 # The benchmark study (bench/): the Python side needs numpy, scipy, matplotlib, pytest and
 # jsonschema in GROVE_PYTHON (the Makefile's python-deps makes .venv and passes it).
