@@ -249,6 +249,11 @@ int main(int argc, char** argv) {
     app.add_option("--every", every, "model one warp in this many");
     app.add_option("--spp", spp, "diffuse rays per primary hit");
     app.add_option("--tri-cost", costs.tri, "cost of a triangle test against a node visit");
+    std::string order = "rows";
+    app.add_option("--order", order,
+                   "ray order of the SIMT section: rows (as generated), tiles (primary rays in 8x4 "
+                   "pixel tiles, secondary rays after them) or sorted (grove::sort_rays)")
+        ->check(CLI::IsMember({"rows", "tiles", "sorted"}));
     CLI11_PARSE(app, argc, argv);
     try {
         const Scene s = load_scene(scene);
@@ -299,14 +304,37 @@ int main(int argc, char** argv) {
         trace_cpu(b.view(), primary.data(), ph.data(), static_cast<int64_t>(ph.size()), false);
         SecondaryParams sp = secondary_params(s, RayType::diffuse, static_cast<uint32_t>(view));
         sp.samples = spp;
-        const std::vector<Ray> diffuse = generate_secondary_rays(s.mesh.view(), primary, ph, sp);
+        std::vector<Ray> diffuse = generate_secondary_rays(s.mesh.view(), primary, ph, sp);
+        std::vector<Ray> ordered = primary;
+        if (order == "tiles") {
+            // Pixel order of 8x4 tiles, and the secondary rays of the tiled primary hits.
+            std::vector<Ray> t;
+            std::vector<Hit> th;
+            for (int y = 0; y + 4 <= height; y += 4)
+                for (int x = 0; x + 8 <= width; x += 8)
+                    for (int k = 0; k < 32; ++k) {
+                        const size_t i = static_cast<size_t>(y + k / 8) * width + x + k % 8;
+                        t.push_back(primary[i]);
+                        th.push_back(ph[i]);
+                    }
+            ordered = t;
+            diffuse = generate_secondary_rays(s.mesh.view(), t, th, sp);
+        } else if (order == "sorted") {
+            const Aabb box = mesh_bounds(s.mesh.view());
+            std::vector<int32_t> idx(primary.size());
+            sort_rays(primary.data(), static_cast<int64_t>(primary.size()), box, ordered.data(), idx.data());
+            std::vector<Ray> d(diffuse.size());
+            idx.resize(diffuse.size());
+            sort_rays(diffuse.data(), static_cast<int64_t>(diffuse.size()), box, d.data(), idx.data());
+            diffuse = d;
+        }
         std::printf(
             "\nSIMT cost per warp (32 consecutive rays), closest hit; speed against the stack's while-while\n"
             "shape (aila_while_while), and the while-while shape's SIMT efficiency (mean lane work / cost)\n");
         std::printf("%-8s %-22s %10s %11s %10s %10s %10s\n", "rays", "traversal", "step loop", "while-while",
                     "speed step", "speed ww", "efficiency");
         for (const bool diff : {false, true}) {
-            const std::vector<Ray>& rays = diff ? diffuse : primary;
+            const std::vector<Ray>& rays = diff ? diffuse : ordered;
             struct Shape {
                 const char* name;
                 Steps (*rec)(const HostBvh&, const Ray&);
