@@ -251,9 +251,10 @@ int main(int argc, char** argv) {
             return 0;
         }
         if (*bch && !study_path.empty()) {
-            // A study sets everything a part measures; only the protocol may be overridden here.
-            for (const char* name : {"scenes", "--builder", "--variant", "--bits", "--kernel", "--rays", "--mode",
-                                     "--order", "--blocks", "--leaf-size", "--build-only", "--trace-only"})
+            // A study sets everything a part measures: here only the protocol may be overridden,
+            // and a part sliced (--builder, --kernel, --rays, --mode keep a subset of its own).
+            for (const char* name : {"scenes", "--variant", "--bits", "--order", "--blocks", "--leaf-size",
+                                     "--build-only", "--trace-only"})
                 if (bch->count(name)) {
                     fmt::print(stderr, "grove: error: {} cannot be combined with --study (set it in the study)\n",
                                name);
@@ -268,6 +269,10 @@ int main(int argc, char** argv) {
             if (bch->count("--width")) ov.width = bo.width;
             if (bch->count("--height")) ov.height = bo.height;
             if (bch->count("--spp")) ov.samples = bo.samples;
+            if (bch->count("--builder")) ov.builders = bo.builders;
+            if (bch->count("--kernel")) ov.kernels = bo.kernels;
+            if (bch->count("--rays")) ov.ray_types = bo.ray_types;
+            if (bch->count("--mode")) ov.modes = bo.modes;
             study::select(st, ov, study_parts);
             if (dry_run) {
                 nlohmann::ordered_json d = {{"name", st.name}, {"file", st.file}, {"description", st.description},

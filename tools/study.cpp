@@ -339,6 +339,28 @@ void select(Study& s, const Overrides& o, const std::vector<std::string>& only) 
         if (o.width) b.width = *o.width;
         if (o.height) b.height = *o.height;
         if (o.samples) b.samples = *o.samples;
+        // Slices keep the part's own order.
+        const auto slice = [&](std::vector<std::string>& have, const std::vector<std::string>& want, const char* what,
+                               const char* flag) {
+            if (want.empty()) return;
+            if (have.size() == 1 && have[0] == "all" && std::string(what) == "kernel") {
+                have = want;  // names are checked against the device's kernels before anything runs
+            } else {
+                for (const auto& w : want)
+                    if (std::find(have.begin(), have.end(), w) == have.end())
+                        throw Error(std::string(flag) + ": part '" + p.name + "' of " + s.file + " has no " + what + " '" +
+                                    w + "' (it has " + join(have) + ")");
+                std::vector<std::string> kept;
+                for (const auto& h : have)
+                    if (std::find(want.begin(), want.end(), h) != want.end()) kept.push_back(h);
+                have = kept;
+            }
+            p.where[std::string(what) + "s"] = flag;
+        };
+        slice(b.builders, o.builders, "builder", "--builder");
+        slice(b.kernels, o.kernels, "kernel", "--kernel");
+        slice(b.ray_types, o.ray_types, "ray type", "--rays");
+        slice(b.modes, o.modes, "mode", "--mode");
     }
 }
 

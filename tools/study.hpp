@@ -29,6 +29,10 @@ struct Study {
 struct Overrides {
     std::optional<std::string> device;
     std::optional<int> warmup, repeat, max_views, width, height, samples;
+    // Slices (empty: all): keep only these of each selected part's builders, kernels, ray types
+    // and modes, so that a part too long for one device call runs as several. Each value must be
+    // one the part has (any kernel where the part says "all").
+    std::vector<std::string> builders, kernels, ray_types, modes;
 };
 
 // Reads a study from .toml or .json. Unknown keys and bad values throw grove::Error naming the

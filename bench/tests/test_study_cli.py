@@ -60,13 +60,38 @@ def test_json_study_and_overrides(grove_bin, tmp_path):
     assert doc["trace"][0]["mrays_per_s"]["n"] == 3
 
 
+def test_slicing_a_part(grove_bin, tmp_path):
+    # --builder/--kernel/--rays/--mode keep a subset of a part, so a long part runs as several calls.
+    study = {"name": "slice", "defaults": {"device": "cpu", "warmup": 0, "repeat": 2},
+             "parts": [{"name": "t", "scenes": ["soup:500"], "kernels": "all", "builders": ["lbvh", "sah"],
+                        "ray_types": ["primary", "ao"], "modes": ["same", "fresh"], "views": 1, "width": 16,
+                        "height": 8, "trace_only": True}]}
+    p = tmp_path / "slice.json"
+    p.write_text(json.dumps(study))
+    out = tmp_path / "out.json"
+    r = run(grove_bin, "--study", str(p), "--rays", "ao", "--mode", "fresh", "--builder", "sah",
+            "--kernel", "stackless_afra,stack", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(out.read_text())
+    assert check.check_file(out) == []
+    assert sorted((t["ray_type"], t["mode"], t["builder"], t["kernel"]) for t in doc["trace"]) == [
+        ("ao", "fresh", "sah", "stack"), ("ao", "fresh", "sah", "stackless_afra")]
+    part = doc["meta"]["study"]["parts"][0]
+    assert part["ray_types"] == ["ao"] and part["modes"] == ["fresh"] and part["builders"] == ["sah"]
+    for flag, value in (("--rays", "diffuse"), ("--mode", "warm"), ("--builder", "nope")):
+        r = run(grove_bin, "--study", str(p), flag, value, "--dry-run")
+        assert r.returncode == 1 and f"{flag}: part 't'" in r.stderr and f"has no" in r.stderr, r.stderr
+    r = run(grove_bin, "--study", str(p), "--kernel", "nope", "--json", str(tmp_path / "x.json"))
+    assert r.returncode == 1 and "unknown kernel 'nope'" in r.stderr
+
+
 def test_part_selection_and_usage_errors(grove_bin, tmp_path):
     quick = str(BENCH / "studies" / "quick.toml")
     r = run(grove_bin, "--study", quick, "--part", "trace", "--dry-run")
     assert r.returncode == 0, r.stderr
     assert [p["name"] for p in json.loads(r.stdout)["parts"]] == ["trace"]
     assert run(grove_bin, "--study", quick, "--part", "nope").returncode == 1
-    assert run(grove_bin, "--study", quick, "--builder", "sah").returncode == 2
+    assert run(grove_bin, "--study", quick, "--variant", "shared").returncode == 2
     assert run(grove_bin, "--dry-run").returncode == 2
 
 
