@@ -164,11 +164,12 @@ public:
             trace_cpu(bvh_.view(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit, k);
         return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     }
-    std::vector<Hit> hits() override {
-        if (order_.empty()) return hits_;
+    HitSummary hit_summary() override {
+        const int64_t n = static_cast<int64_t>(hits_.size());
+        if (order_.empty()) return summarize_hits(hits_.data(), n);
         std::vector<Hit> h(hits_.size());
-        unsort_hits(hits_.data(), order_.data(), static_cast<int64_t>(h.size()), h.data());
-        return h;
+        unsort_hits(hits_.data(), order_.data(), n, h.data());
+        return summarize_hits(h.data(), n);
     }
 
 private:

@@ -35,15 +35,12 @@ public:
     // The trace alone; `fresh` flushes the L2 first (outside the timed region).
     virtual double trace_ms(const std::string& kernel, bool any_hit, bool fresh) = 0;
     // Reorders the prepared batch by grove::sort_rays (from the batch as generated, so every call
-    // does the same work) and returns the sort's time in ms; hits() stays in the generated order.
+    // does the same work) and returns the sort's time in ms; hit_summary() still reads the hits
+    // in the generated order.
     virtual double sort_rays(const Aabb& scene_box) = 0;
-    virtual std::vector<Hit> hits() = 0;
-    // summarize_hits of hits(); the CUDA backend reads into a reused pinned buffer instead of
-    // a fresh vector (25M hits of an AO view took longer to copy than to trace).
-    virtual HitSummary hit_summary() {
-        const std::vector<Hit> h = hits();
-        return summarize_hits(h.data(), static_cast<int64_t>(h.size()));
-    }
+    // summarize_hits of the last trace's hits, in the generated order (the CUDA backend reads
+    // them into a reused pinned buffer: 25M hits of an AO view took longer to copy than to trace).
+    virtual HitSummary hit_summary() = 0;
     virtual nlohmann::ordered_json launch_meta(const std::string& /*kernel*/) const { return nlohmann::ordered_json::object(); }
 };
 

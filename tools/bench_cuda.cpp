@@ -120,13 +120,6 @@ public:
         GROVE_CUDA_CHECK(cudaEventElapsedTime(&ms, e0_, e1_));
         return ms;
     }
-    std::vector<Hit> hits() override {
-        std::vector<Hit> h(n_);
-        if (!n_) return h;
-        GROVE_CUDA_CHECK(cudaMemcpyAsync(h.data(), generated_order_hits(), sizeof(Hit) * n_, cudaMemcpyDeviceToHost, stream_));
-        GROVE_CUDA_CHECK(cudaStreamSynchronize(stream_));
-        return h;
-    }
     HitSummary hit_summary() override {
         if (!n_) return {};
         const size_t bytes = sizeof(Hit) * static_cast<size_t>(n_);

@@ -118,55 +118,43 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KPar
 
 using KernelFn = void (*)(KParams);
 
-template <class Bits>
-struct OnePerRay {
-    static constexpr const char* name = "stackless_afra";
-    static constexpr bool persistent = false;
-    template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits, false, 2>;
-};
-template <class Bits>
-struct DynamicFetch {
-    static constexpr const char* name = "stackless_afra_df";
-    static constexpr bool persistent = true;
-    template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits, false, 2>;
-};
-template <class Bits>
-struct WhileWhile {
-    static constexpr const char* name = "stackless_afra_ww";
-    static constexpr bool persistent = false;
-    template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_kernel<A, Bits, true, 4>;
-};
-template <class Bits>
-struct WhileWhileDynamicFetch {
-    static constexpr const char* name = "stackless_afra_ww_df";
-    static constexpr bool persistent = true;
-    template <bool A>
-    static constexpr KernelFn kernel = stackless_afra_df_kernel<A, Bits, true, 4>;
+// The four kernels: one thread per ray or dynamic fetch, step loop or while-while (which
+// carries the 4-entry flag cache, see above). Tag<Bits> is what warp::launch_chunked takes.
+template <bool DynamicFetch, bool WhileWhile>
+struct Shape {
+    static constexpr const char* name = DynamicFetch ? (WhileWhile ? "stackless_afra_ww_df" : "stackless_afra_df")
+                                                     : (WhileWhile ? "stackless_afra_ww" : "stackless_afra");
+    static constexpr int cached = WhileWhile ? 4 : 2;
+    template <class Bits>
+    struct Tag {
+        static constexpr const char* name = Shape::name;
+        static constexpr bool persistent = DynamicFetch;
+        template <bool A>
+        static constexpr KernelFn kernel = DynamicFetch ? stackless_afra_df_kernel<A, Bits, WhileWhile, cached>
+                                                        : stackless_afra_kernel<A, Bits, WhileWhile, cached>;
+    };
 };
 
 // The narrowest bitstack for the tree's depth.
-template <template <class> class Tag>
+template <class S>
 TraceLaunch launch(const TraceArgs& a) {
     const auto make = [&](int64_t off, int n, int* counter) {
         return KParams{a.bvh, a.rays + off, a.hits + off, n, counter};
     };
     const int edges = afra_edges_needed(a.bvh.depth);
-    if (edges <= BitStack64::capacity) return warp::launch_chunked<Tag<BitStack64>>(a, make);
-    if (edges <= BitStack128::capacity) return warp::launch_chunked<Tag<BitStack128>>(a, make);
-    throw Error("BVH depth " + std::to_string(a.bvh.depth) + " exceeds " + Tag<BitStack64>::name + "'s limit of " +
+    if (edges <= BitStack64::capacity) return warp::launch_chunked<typename S::template Tag<BitStack64>>(a, make);
+    if (edges <= BitStack128::capacity) return warp::launch_chunked<typename S::template Tag<BitStack128>>(a, make);
+    throw Error("BVH depth " + std::to_string(a.bvh.depth) + " exceeds " + S::name + "'s limit of " +
                 std::to_string(BitStack128::capacity + 2) + "; use a Hapala stackless kernel");
 }
 
 }  // namespace
 
 void register_afra_kernels(KernelList& out) {
-    out.push_back({OnePerRay<BitStack64>::name, launch<OnePerRay>, false, false});
-    out.push_back({DynamicFetch<BitStack64>::name, launch<DynamicFetch>, false, false});
-    out.push_back({WhileWhile<BitStack64>::name, launch<WhileWhile>, false, false});
-    out.push_back({WhileWhileDynamicFetch<BitStack64>::name, launch<WhileWhileDynamicFetch>, false, false});
+    out.push_back({Shape<false, false>::name, launch<Shape<false, false>>, false, false});
+    out.push_back({Shape<true, false>::name, launch<Shape<true, false>>, false, false});
+    out.push_back({Shape<false, true>::name, launch<Shape<false, true>>, false, false});
+    out.push_back({Shape<true, true>::name, launch<Shape<true, true>>, false, false});
 }
 
 }  // namespace grove::cuda
