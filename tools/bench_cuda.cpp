@@ -137,6 +137,12 @@ public:
     nlohmann::ordered_json launch_meta(const std::string& kernel) const override {
         nlohmann::ordered_json j = {{"kernel", last_launch_.kernel}, {"block_size", last_launch_.block_size},
                                     {"grid_size", last_launch_.grid_size}};
+        if (last_launch_.registers > 0) {  // what limits occupancy
+            j["blocks_per_sm"] = last_launch_.blocks_per_sm;
+            j["registers"] = last_launch_.registers;
+            j["local_bytes"] = last_launch_.local_bytes;
+            if (last_launch_.min_blocks_bound > 0) j["min_blocks_bound"] = last_launch_.min_blocks_bound;
+        }
         if (cuda::kernel_needs_cwbvh(kernel) && bvh_.has_cwbvh())  // the 8-wide tree (its collapse is not timed)
             j["cwbvh"] = {{"nodes", bvh_.wide_node_count}, {"depth", bvh_.wide_depth}, {"collapse_wall_ms", collapse_ms_}};
         return j;

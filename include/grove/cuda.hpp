@@ -121,6 +121,10 @@ struct TraceLaunch {
     int block_size = 0;     // chosen from device properties when 0
     int grid_size = 0;
     std::string kernel;
+    int blocks_per_sm = 0;  // resident blocks per SM at block_size (occupancy API)
+    int registers = 0;      // per thread, as compiled
+    int local_bytes = 0;    // per thread: the stack and any spills
+    int min_blocks_bound = 0;  // the __launch_bounds__ minimum the kernels were built with (0: none)
 };
 TraceLaunch trace(const BvhView& device_bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit,
                   const std::string& kernel, cudaStream_t stream = nullptr);

@@ -44,7 +44,7 @@ struct KParams {
 
 // One thread per ray: the step loop, or the while-while shape.
 template <bool AnyHit, class Bits, bool WhileWhile, int Cached>
-__global__ void __launch_bounds__(warp::max_block) stackless_afra_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS stackless_afra_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     const int stride = gridDim.x * blockDim.x;
@@ -59,7 +59,7 @@ __global__ void __launch_bounds__(warp::max_block) stackless_afra_kernel(KParams
 // Persistent + dynamic fetch. A round is one node step (the warp votes after every node) or,
 // WhileWhile, inner nodes until leaves and then the leaves (a vote per such round).
 template <bool AnyHit, class Bits, bool WhileWhile, int Cached>
-__global__ void __launch_bounds__(warp::max_block) stackless_afra_df_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS stackless_afra_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     Ray ray{};

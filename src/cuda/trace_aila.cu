@@ -52,7 +52,6 @@ using warp::fetch_batch;
 using warp::lane_id;
 
 constexpr unsigned kFull = warp::full_mask;
-constexpr int kBlock = warp::max_block;  // __launch_bounds__
 constexpr int kFetchThreshold = warp::fetch_threshold;
 constexpr int32_t kSentinel = 0x7fffffff;  // bottom of the stack / terminated
 constexpr int kStackEntries = traversal_stack_size + 1;  // + the sentinel slot
@@ -138,7 +137,7 @@ __device__ __forceinline__ void speculative_iteration(int32_t& node, int32_t& le
 // ---- kernels ----
 
 template <bool AnyHit>
-__global__ void __launch_bounds__(kBlock) aila_while_while_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS aila_while_while_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     int32_t stack[kStackEntries];
@@ -178,7 +177,7 @@ __device__ __forceinline__ void speculative_batch(const KParams& p, int base, in
 }
 
 template <bool AnyHit>
-__global__ void __launch_bounds__(kBlock) aila_speculative_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS aila_speculative_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     int32_t stack[kStackEntries];
@@ -190,7 +189,7 @@ __global__ void __launch_bounds__(kBlock) aila_speculative_kernel(KParams p) {
 }
 
 template <bool AnyHit>
-__global__ void __launch_bounds__(kBlock) aila_persistent_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS aila_persistent_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     int32_t stack[kStackEntries];
@@ -203,7 +202,7 @@ __global__ void __launch_bounds__(kBlock) aila_persistent_kernel(KParams p) {
 }
 
 template <bool AnyHit>
-__global__ void __launch_bounds__(kBlock) aila_dynamic_fetch_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS aila_dynamic_fetch_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     int32_t stack[kStackEntries];

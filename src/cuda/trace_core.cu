@@ -20,12 +20,14 @@ template <bool Stackless>
 TraceLaunch launch(const TraceArgs& a) {
     const int block = 128;
     const int grid = grid_for(a.n, block);
-    if (a.any_hit)
-        core_kernel<true, Stackless><<<grid, block, 0, a.stream>>>(a.bvh, a.rays, a.hits, a.n);
-    else
-        core_kernel<false, Stackless><<<grid, block, 0, a.stream>>>(a.bvh, a.rays, a.hits, a.n);
+    const auto k = a.any_hit ? core_kernel<true, Stackless> : core_kernel<false, Stackless>;
+    k<<<grid, block, 0, a.stream>>>(a.bvh, a.rays, a.hits, a.n);
     GROVE_CUDA_CHECK_LAUNCH("core_kernel");
-    return {block, grid, ""};
+    cudaFuncAttributes attr{};
+    GROVE_CUDA_CHECK(cudaFuncGetAttributes(&attr, k));
+    int per_sm = 0;
+    GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
+    return {block, grid, "", per_sm, attr.numRegs, static_cast<int>(attr.localSizeBytes), 0};
 }
 
 }  // namespace

@@ -57,7 +57,6 @@ using warp::fetch_batch;
 using warp::lane_id;
 
 constexpr unsigned kFull = warp::full_mask;
-constexpr int kBlock = warp::max_block;  // __launch_bounds__
 constexpr int kFetchThreshold = warp::fetch_threshold;
 constexpr int32_t kDone = 3;         
 struct KParams {
@@ -174,7 +173,7 @@ __device__ __forceinline__ void speculative_batch(const KParams& p, int base, co
 
 // NP: the core's per-ray stackless body, one thread per ray.
 template <bool AnyHit>
-__global__ void __launch_bounds__(kBlock) stackless_np_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS stackless_np_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     const int stride = gridDim.x * blockDim.x;
@@ -184,7 +183,7 @@ __global__ void __launch_bounds__(kBlock) stackless_np_kernel(KParams p) {
 
 // P: persistent warps, per-lane core body; the warp fetches the next 32 when all are done.
 template <bool AnyHit>
-__global__ void __launch_bounds__(kBlock) stackless_p_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS stackless_p_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     for (;;) {
@@ -198,7 +197,7 @@ __global__ void __launch_bounds__(kBlock) stackless_p_kernel(KParams p) {
 
 // SP / SP_I / SP_T / SP_TE (non-persistent, warp-strided batches) and SP_P (persistent).
 template <bool AnyHit, bool Persistent, bool Ordered, Src NodeSrc, Src TriSrc>
-__global__ void __launch_bounds__(kBlock) stackless_sp_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS stackless_sp_kernel(KParams p) {
     const auto ln = NodeLoaderOf<NodeSrc>::make(p);
     const auto lt = TriLoaderOf<TriSrc>::make(p);
     if (Persistent) {
@@ -219,7 +218,7 @@ __global__ void __launch_bounds__(kBlock) stackless_sp_kernel(KParams p) {
 // lanes hold a ray, the empty lanes take new rays: one atomicAdd by lane 0 for their number,
 // each empty lane's index = base + (empty lanes below it).
 template <bool AnyHit>
-__global__ void __launch_bounds__(kBlock) stackless_df_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS stackless_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     LaneState s{};

@@ -60,7 +60,7 @@ __device__ __forceinline__ void trace_one(const KParams& p, int i) {
 // Closest hit nearest first (trace_cwbvh_nearest); any hit as ylitie_cwbvh, where the order
 // does not pay.
 template <bool AnyHit>
-__global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_nearest_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS ylitie_cwbvh_nearest_kernel(KParams p) {
     const int i = static_cast<int>(blockIdx.x * blockDim.x + threadIdx.x);
     if (i >= p.n) return;
     if (AnyHit) {
@@ -72,13 +72,13 @@ __global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_nearest_kernel(K
 }
 
 template <bool AnyHit>
-__global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS ylitie_cwbvh_kernel(KParams p) {
     const int i = static_cast<int>(blockIdx.x * blockDim.x + threadIdx.x);
     if (i < p.n) trace_one<AnyHit>(p, i);
 }
 
 template <bool AnyHit>
-__global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_ww_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS ylitie_cwbvh_ww_kernel(KParams p) {
     const int i = static_cast<int>(blockIdx.x * blockDim.x + threadIdx.x);
     if (i >= p.n) return;
     const Ray r = load_ray(p.rays, i);
@@ -86,7 +86,7 @@ __global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_ww_kernel(KParam
 }
 
 template <bool AnyHit>
-__global__ void __launch_bounds__(warp::max_block) ylitie_cwbvh_persistent_kernel(KParams p) {
+__global__ void GROVE_TRACE_BOUNDS ylitie_cwbvh_persistent_kernel(KParams p) {
     for (;;) {
         const int base = warp::fetch_batch(p.counter);  // all 32 lanes, warp-uniform
         if (base >= p.n) return;

@@ -14,6 +14,19 @@ constexpr int max_block = 128;                      // __launch_bounds__ and the
 constexpr int fetch_threshold = 20;                 // dynamic fetch below this many busy lanes (Aila: 20)
 constexpr int64_t chunk_rays = int64_t(1) << 30;    // rays per launch (int indices, int counter)
 
+// The trace kernels' __launch_bounds__. GROVE_TRACE_MIN_BLOCKS > 0 asks ptxas for that many
+// resident blocks per SM, capping registers (10: 48, 12: 40), for the occupancy sweep of
+// scripts/gpu-check's "bounds" step; 0 leaves the register count to ptxas.
+#ifndef GROVE_TRACE_MIN_BLOCKS
+#define GROVE_TRACE_MIN_BLOCKS 0
+#endif
+constexpr int min_blocks_bound = GROVE_TRACE_MIN_BLOCKS;
+#if GROVE_TRACE_MIN_BLOCKS > 0
+#define GROVE_TRACE_BOUNDS __launch_bounds__(::grove::cuda::warp::max_block, GROVE_TRACE_MIN_BLOCKS)
+#else
+#define GROVE_TRACE_BOUNDS __launch_bounds__(::grove::cuda::warp::max_block)
+#endif
+
 __device__ __forceinline__ int lane_id() { return static_cast<int>(threadIdx.x & 31); }
 
 // 32 rays for the warp: lane 0 bumps the counter and broadcasts the base. Called by all 32
@@ -57,6 +70,8 @@ struct LaunchCache {
     int device = -1;
     int block = 0;
     int blocks_per_sm = 0;
+    int registers = 0;
+    int local_bytes = 0;
 };
 
 // Block size and resident blocks per SM from the device, cached per kernel (trace() holds a
@@ -73,7 +88,9 @@ const LaunchCache& launch_config(KernelFn k, LaunchCache& c, const TraceArgs& a)
         block = std::max(32, block & ~31);  // the warp-uniform loops need whole warps
         int per_sm = 0;
         GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
-        c = {dev, block, std::max(1, per_sm)};
+        cudaFuncAttributes attr{};
+        GROVE_CUDA_CHECK(cudaFuncGetAttributes(&attr, k));
+        c = {dev, block, std::max(1, per_sm), attr.numRegs, static_cast<int>(attr.localSizeBytes)};
     }
     return c;
 }
@@ -96,7 +113,7 @@ TraceLaunch launch_chunked(const TraceArgs& a, MakeParams make) {
         k<<<grid, c.block, 0, a.stream>>>(make(off, n, counter));
         GROVE_CUDA_CHECK_LAUNCH(Tag::name);
     }
-    return {c.block, grid, ""};
+    return {c.block, grid, "", c.blocks_per_sm, c.registers, c.local_bytes, min_blocks_bound};
 }
 
 }  // namespace grove::cuda::warp
