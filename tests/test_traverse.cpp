@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <random>
 
 #include "grove/grove.hpp"
@@ -103,6 +104,57 @@ TEST(Traverse, WatertightSharedEdge) {
             EXPECT_GE(h[i].prim, 0) << "ray " << i << " fell through the shared edge";
         }
     }
+}
+
+// A hit lies in its triangle's box as ray_box sees it, however thin the triangle: else a
+// traversal that meets the box with the hit distance as tmax culls it while another (a
+// different order, the 8-wide tree's larger boxes) keeps it, and the kernels disagree. The
+// float T / det of the sheared coordinates failed this by 0.3% on sponza_crytek's slivers.
+TEST(Traverse, HitsStayInTheirTrianglesBoxes) {
+    auto in_box = [](const Ray& r, Vec3 a, Vec3 b, Vec3 c, float t) {
+        const Aabb box = merge(merge(merge(empty_box(), a), b), c);
+        float te;
+        return ray_box(make_ray_box_pre(r), box, r.tmin, t, te);
+    };
+    // The two rays of the full-size H200 run (2026-12-13) that the old distance got wrong.
+    {
+        const Vec3 a{-142.735001f, 41.9963989f, -63.6974983f}, b{129.764008f, 41.9963989f, -63.7048988f},
+            c{130.218994f, 42.4466019f, -64.160202f};
+        const Ray r{{24.9018402f, 41.599472f, -63.3274612f}, 0.0f, {-0.628604114f, 0.565491199f, -0.533925653f},
+                    std::numeric_limits<float>::infinity()};
+        float t, u, v;
+        if (ray_triangle(r, make_ray_tri_pre(r), a, b, c, r.tmin, r.tmax, t, u, v)) EXPECT_TRUE(in_box(r, a, b, c, t)) << t;
+    }
+    {
+        // The ray leaves the triangle's plane (y = 22.8178005 below its origin): no hit at t > 0.
+        const Vec3 a{-946.888f, 22.8178005f, -49.2943001f}, b{-946.888f, 22.8178005f, 522.661987f},
+            c{-943.88501f, 22.8178005f, 522.661987f};
+        const Ray r{{-946.560486f, 22.8178406f, 372.94696f}, 0.0f, {0.480802715f, 0.319090992f, 0.816706479f}, 300.0f};
+        float t, u, v;
+        EXPECT_FALSE(ray_triangle(r, make_ray_tri_pre(r), a, b, c, r.tmin, r.tmax, t, u, v)) << t;
+    }
+    // Random slivers (long edges, heights down to 1e-4 of the length) and rays through them.
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<float> u01(0.0f, 1.0f);
+    int hits = 0;
+    for (int it = 0; it < 200000; ++it) {
+        const Vec3 p{u01(rng) * 200 - 100, u01(rng) * 200 - 100, u01(rng) * 200 - 100};
+        const Vec3 e{u01(rng) * 2 - 1, u01(rng) * 2 - 1, u01(rng) * 2 - 1};
+        const float len = 300.0f * u01(rng) + 1.0f, h = len * std::pow(10.0f, -4.0f * u01(rng));
+        const Vec3 side{u01(rng) * 2 - 1, u01(rng) * 2 - 1, u01(rng) * 2 - 1};
+        const Vec3 a = p, b = p + e * len, c = p + e * (len * u01(rng)) + side * h;
+        // A ray from a random origin at a random point of the triangle.
+        const float s = u01(rng), q = u01(rng) * (1.0f - s);
+        const Vec3 target = a + (b - a) * s + (c - a) * q;
+        const Vec3 o{u01(rng) * 400 - 200, u01(rng) * 400 - 200, u01(rng) * 400 - 200};
+        const Vec3 d = normalize_rn(target - o);
+        const Ray r{o, 0.0f, d, std::numeric_limits<float>::infinity()};
+        float t, uu, vv;
+        if (!ray_triangle(r, make_ray_tri_pre(r), a, b, c, r.tmin, r.tmax, t, uu, vv)) continue;
+        ++hits;
+        ASSERT_TRUE(in_box(r, a, b, c, t)) << "iteration " << it << " t " << t;
+    }
+    EXPECT_GT(hits, 100000);
 }
 
 TEST(Traverse, StandardSceneKernelsAgree) {

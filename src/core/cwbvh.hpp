@@ -166,7 +166,7 @@ GROVE_HD uint32_t cwbvh_intersect_children(const CwbvhWords& n, const RayBoxPre&
             const float tn = max_f(max_f(tnx, tny), max_f(tnz, tmin));
             const float tf = min_f(min_f(tfx, tfy), min_f(tfz, tmax));
             leaves.t[4 * half + k] = tn;
-            if (tn <= tf) {  // empty slots have no child bits
+            if (tn <= tf * box_far_scale) {  // as ray_box; empty slots have no child bits
                 const uint32_t child_bits = (child_bits4 >> (8 * k)) & 0xFFu;
                 const uint32_t bit_index = (bit_index4 >> (8 * k)) & 0xFFu;
                 if ((inner_mask4 >> (8 * k)) & 1u) {
@@ -219,7 +219,7 @@ inline uint32_t cwbvh_intersect_children_sse(const CwbvhWords& n, const RayBoxPr
         const __m128 tfz = _mm_add_ps(_mm_mul_ps(planes(nz ? lz : hz), sz), hiz);
         const __m128 tn = _mm_max_ps(_mm_max_ps(tnx, tny), _mm_max_ps(tnz, vmin));
         const __m128 tf = _mm_min_ps(_mm_min_ps(tfx, tfy), _mm_min_ps(tfz, vmax));
-        int mask = _mm_movemask_ps(_mm_cmple_ps(tn, tf));
+        int mask = _mm_movemask_ps(_mm_cmple_ps(tn, _mm_mul_ps(tf, _mm_set1_ps(box_far_scale))));
         if (!mask) continue;
         _mm_storeu_ps(leaves.t + 4 * half, tn);
         const CwbvhMeta4 m = cwbvh_meta4(meta4, oct_inv4);

@@ -26,9 +26,12 @@ GROVE_HD RayBoxPre make_ray_box_pre(const Ray& r) {
     return p;
 }
 
-// Multiplying the far distance by 1 + 2 gamma(3) makes the test conservative, so rounding
-// never culls a box that the exact ray touches (Ize 2013; pbrt-v4).
-constexpr float box_far_scale = 1.0000003576278687f;
+// The exit distance, and the current hit distance it is clipped to, are scaled up by 1 + 2^-20
+// (8 ulps; Ize 2013's bound for the slabs alone is 1 + 2 gamma(3), 3 ulps), so rounding never
+// culls a box that the exact ray touches, nor one whose computed entry lands an ulp past a
+// triangle hit inside it (the 8-wide kernels' larger quantized boxes would keep it, and the
+// kernels would disagree).
+constexpr float box_far_scale = 1.00000095367431640625f;
 
 // Returns the entry distance and whether [tmin, tmax] overlaps the slab interval. The
 // (lo - org) * inv form has a small relative error only; Aila's lo * inv - org * inv (one
@@ -39,19 +42,20 @@ GROVE_HD bool ray_box(const RayBoxPre& p, float lox, float hix, float loy, float
     const float y0 = (loy - p.org.y) * p.inv_dir.y, y1 = (hiy - p.org.y) * p.inv_dir.y;
     const float z0 = (loz - p.org.z) * p.inv_dir.z, z1 = (hiz - p.org.z) * p.inv_dir.z;
     const float tn = max_f(max_f(min_f(x0, x1), min_f(y0, y1)), max_f(min_f(z0, z1), tmin));
-    const float tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), max_f(z0, z1)) * box_far_scale;
+    const float tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), min_f(max_f(z0, z1), tmax));
     t_entry = tn;
-    return tn <= min_f(tf, tmax);
+    return tn <= tf * box_far_scale;
 }
 
 GROVE_HD bool ray_box(const RayBoxPre& p, const Aabb& b, float tmin, float tmax, float& t_entry) {
     return ray_box(p, b.lo.x, b.hi.x, b.lo.y, b.hi.y, b.lo.z, b.hi.z, tmin, tmax, t_entry);
 }
 
-// Per-ray data for the watertight test: the axis permutation and shear.
+// Per-ray data for the watertight test: the axis permutation and shear (the distance comes
+// from the plane, in double, so the z scale is not needed).
 struct RayTriPre {
     int kx, ky, kz;
-    float sx, sy, sz;
+    float sx, sy;
 };
 
 GROVE_HD RayTriPre make_ray_tri_pre(const Ray& r) {
@@ -68,7 +72,6 @@ GROVE_HD RayTriPre make_ray_tri_pre(const Ray& r) {
     const float dz = get(r.dir, p.kz);
     p.sx = get(r.dir, p.kx) / dz;
     p.sy = get(r.dir, p.ky) / dz;
-    p.sz = 1.0f / dz;
     return p;
 }
 
@@ -98,14 +101,28 @@ GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, V
     if ((U < 0.0f || V < 0.0f || W < 0.0f) && (U > 0.0f || V > 0.0f || W > 0.0f)) return false;
     const float det = add_rn(add_rn(U, V), W);
     if (det == 0.0f) return false;
-    // The distance too: T sums terms of either sign, so a contraction would move t by more
-    // than an ulp on slivers; with rounded operations every backend returns the same t.
-    const float az = mul_rn(p.sz, get(a, p.kz));
-    const float bz = mul_rn(p.sz, get(b, p.kz));
-    const float cz = mul_rn(p.sz, get(c, p.kz));
-    const float T = add_rn(add_rn(mul_rn(U, az), mul_rn(V, bz)), mul_rn(W, cz));
+    // The distance from the plane through the triangle, in double: the float T / det of the
+    // sheared coordinates cancels on slivers (by 0.3% on a 272 x 0.45 triangle of
+    // sponza_crytek, and to the wrong sign near a ray's origin), which puts the hit outside
+    // the triangle's box, where one traversal order culls it and another does not. Float
+    // differences are exact in double and every operation is rounded explicitly, so each
+    // backend returns the same t, within two ulps of the exact plane distance.
+    const double e1x = dsub_rn(v1.x, v0.x), e1y = dsub_rn(v1.y, v0.y), e1z = dsub_rn(v1.z, v0.z);
+    const double e2x = dsub_rn(v2.x, v0.x), e2y = dsub_rn(v2.y, v0.y), e2z = dsub_rn(v2.z, v0.z);
+    const double nx = dsub_rn(dmul_rn(e1y, e2z), dmul_rn(e1z, e2y));
+    const double ny = dsub_rn(dmul_rn(e1z, e2x), dmul_rn(e1x, e2z));
+    const double nz = dsub_rn(dmul_rn(e1x, e2y), dmul_rn(e1y, e2x));
+    const double num = dadd_rn(dadd_rn(dmul_rn(nx, dsub_rn(v0.x, r.org.x)), dmul_rn(ny, dsub_rn(v0.y, r.org.y))),
+                               dmul_rn(nz, dsub_rn(v0.z, r.org.z)));
+    const double den = dadd_rn(dadd_rn(dmul_rn(nx, r.dir.x), dmul_rn(ny, r.dir.y)), dmul_rn(nz, r.dir.z));
+    if (den == 0.0) return false;  // the exact ray runs in the plane
+    // Rounding both to float first costs an ulp but no double division; outside float's
+    // normal range the division stays in double.
+    const float num_f = static_cast<float>(num), den_f = static_cast<float>(den);
+    const float t = fabsf(den_f) >= 1.17549435e-38f && fabsf(num_f) <= 3.40282347e38f
+                        ? div_rn(num_f, den_f)
+                        : static_cast<float>(ddiv_rn(num, den));
     const float inv_det = div_rn(1.0f, det);
-    const float t = mul_rn(T, inv_det);
     if (!(t >= tmin && t <= tmax)) return false;
     t_out = t;
     u_out = mul_rn(V, inv_det);

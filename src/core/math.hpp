@@ -46,7 +46,7 @@ GROVE_HD float sqrt_rn(float a) {
 #endif
 }
 
-// The same in double precision (the CWBVH collapse's plans).
+// The same in double precision (the CWBVH collapse's plans, the triangle distance).
 GROVE_HD double dmul_rn(double a, double b) {
 #if GROVE_ON_DEVICE
     return __dmul_rn(a, b);
@@ -66,6 +66,13 @@ GROVE_HD double dsub_rn(double a, double b) {
     return __dsub_rn(a, b);
 #else
     return a - b;
+#endif
+}
+GROVE_HD double ddiv_rn(double a, double b) {
+#if GROVE_ON_DEVICE
+    return __ddiv_rn(a, b);
+#else
+    return a / b;
 #endif
 }
 

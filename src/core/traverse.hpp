@@ -65,16 +65,16 @@ GROVE_HD bool intersect_leaf(int32_t ref, const TriLoader& load_tri, const Ray& 
 }
 
 #if GROVE_HOST_SSE
-// intersect_leaf for host memory, four triangles per SSE register: each lane runs
-// ray_triangle's rounded operations in its order, so the results are bit for bit the scalar
-// ones. Lanes whose edge functions hit an exact zero (ray_triangle's double-precision
-// fallback), and every lane's acceptance against the hit found so far, go through the
-// scalar rules in triangle order, so ties and any-hit exits are those of the generic loop.
+// intersect_leaf for host memory, four triangles per SSE register: the lanes run ray_triangle's
+// rounded edge functions in its order, and only the triangles the ray crosses (or whose edge
+// functions hit an exact zero, ray_triangle's double-precision fallback) go through the scalar
+// ray_triangle, in triangle order, so the results, ties and any-hit exits are bit for bit
+// those of the generic loop.
 template <bool AnyHit>
 inline bool intersect_range_sse(int32_t first, int32_t end, const DirectTriLoader& lt, const Ray& ray,
                                 const RayTriPre& p, Hit& hit) {
     const __m128 ox = _mm_set1_ps(ray.org.x), oy = _mm_set1_ps(ray.org.y), oz = _mm_set1_ps(ray.org.z);
-    const __m128 sx = _mm_set1_ps(p.sx), sy = _mm_set1_ps(p.sy), sz = _mm_set1_ps(p.sz);
+    const __m128 sx = _mm_set1_ps(p.sx), sy = _mm_set1_ps(p.sy);
     const __m128 zero = _mm_setzero_ps();
     for (int32_t base = first; base < end; base += 4) {
         const int m = end - base < 4 ? end - base : 4;
@@ -107,28 +107,16 @@ inline bool intersect_range_sse(int32_t first, int32_t end, const DirectTriLoade
         const __m128 any_neg = _mm_or_ps(_mm_or_ps(_mm_cmplt_ps(U, zero), _mm_cmplt_ps(V, zero)), _mm_cmplt_ps(W, zero));
         const __m128 any_pos = _mm_or_ps(_mm_or_ps(_mm_cmpgt_ps(U, zero), _mm_cmpgt_ps(V, zero)), _mm_cmpgt_ps(W, zero));
         const __m128 det = _mm_add_ps(_mm_add_ps(U, V), W);
-        const __m128 T = _mm_add_ps(_mm_add_ps(_mm_mul_ps(U, _mm_mul_ps(sz, a[p.kz])), _mm_mul_ps(V, _mm_mul_ps(sz, b[p.kz]))),
-                                    _mm_mul_ps(W, _mm_mul_ps(sz, c[p.kz])));
-        const __m128 inv_det = _mm_div_ps(_mm_set1_ps(1.0f), det);
-        const __m128 tt = _mm_mul_ps(T, inv_det);
-        // Inside, not degenerate, and t in [tmin, tmax] for the hit so far (refined per lane below).
-        const __m128 ok = _mm_and_ps(_mm_andnot_ps(_mm_and_ps(any_neg, any_pos), _mm_cmpneq_ps(det, zero)),
-                                     _mm_and_ps(_mm_cmpge_ps(tt, _mm_set1_ps(ray.tmin)), _mm_cmple_ps(tt, _mm_set1_ps(hit.t))));
-        int lanes = (_mm_movemask_ps(ok) | exact_zero) & ((1 << m) - 1);
+        // Inside and not degenerate; the distance (in double) and the range test are the scalar
+        // ray_triangle's, run on these lanes only.
+        const __m128 ok = _mm_andnot_ps(_mm_and_ps(any_neg, any_pos), _mm_cmpneq_ps(det, zero));
+        const int lanes = (_mm_movemask_ps(ok) | exact_zero) & ((1 << m) - 1);
         if (!lanes) continue;
-        alignas(16) float ts[4], us[4], vs[4];
-        _mm_store_ps(ts, tt);
-        _mm_store_ps(us, _mm_mul_ps(V, inv_det));
-        _mm_store_ps(vs, _mm_mul_ps(W, inv_det));
         for (int k = 0; k < m; ++k) {
             if (!((lanes >> k) & 1)) continue;
             const PackedTri& q = t[k];
-            float tk = ts[k], uk = us[k], vk = vs[k];
-            if ((exact_zero >> k) & 1) {
-                if (!ray_triangle(ray, p, q.v0, q.v1, q.v2, ray.tmin, hit.t, tk, uk, vk)) continue;
-            } else if (!(tk <= hit.t)) {
-                continue;  // a nearer hit came earlier in this leaf
-            }
+            float tk, uk, vk;
+            if (!ray_triangle(ray, p, q.v0, q.v1, q.v2, ray.tmin, hit.t, tk, uk, vk)) continue;
             if (tk < hit.t || hit.prim < 0 || q.prim < hit.prim) {
                 hit = {tk, q.prim, uk, vk};
                 if (AnyHit) return true;
@@ -163,11 +151,11 @@ inline int ray_box_lanes(__m128 x0, __m128 x1, __m128 y0, __m128 y1, __m128 z0, 
     // tn = max_f(max_f(min_f(x0, x1), min_f(y0, y1)), max_f(min_f(z0, z1), tmin))
     const __m128 tn = _mm_max_ps(_mm_max_ps(_mm_set1_ps(tmin), _mm_min_ps(z1, z0)),
                                  _mm_max_ps(_mm_min_ps(y1, y0), _mm_min_ps(x1, x0)));
-    // tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), max_f(z0, z1)) * box_far_scale
-    const __m128 tf = _mm_mul_ps(_mm_min_ps(_mm_max_ps(z1, z0), _mm_min_ps(_mm_max_ps(y1, y0), _mm_max_ps(x1, x0))),
-                                 _mm_set1_ps(box_far_scale));
+    // tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), min_f(max_f(z0, z1), tmax))
+    const __m128 tf = _mm_min_ps(_mm_min_ps(_mm_set1_ps(tmax), _mm_max_ps(z1, z0)),
+                                 _mm_min_ps(_mm_max_ps(y1, y0), _mm_max_ps(x1, x0)));
     tn_out = tn;
-    return _mm_movemask_ps(_mm_cmple_ps(tn, _mm_min_ps(_mm_set1_ps(tmax), tf)));  // tn <= min_f(tf, tmax)
+    return _mm_movemask_ps(_mm_cmple_ps(tn, _mm_mul_ps(tf, _mm_set1_ps(box_far_scale))));  // tn <= tf * scale
 }
 
 // The two ray_box tests of a node, both children in the lanes of one SSE register.
