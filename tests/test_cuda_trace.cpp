@@ -296,8 +296,11 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
     if (!test::scenes_dir()) GTEST_SKIP() << "no standard scene folder";
     int w, h, spp;
     test_resolution(w, h, spp);
+    // GROVE_TEST_SCENES=a,b,c: only those (a device call too short for all of them).
+    const char* only = std::getenv("GROVE_TEST_SCENES");
     for (const auto& name : standard_scene_names()) {
         if (name == "san_miguel" && !std::getenv("GROVE_TEST_BIG")) continue;
+        if (only && ("," + std::string(only) + ",").find("," + name + ",") == std::string::npos) continue;
         const Scene s = load_scene(name);
         const HostBvh cpu_bvh = build_bvh_cpu(s.mesh.view());
         cuda::DeviceMesh dm(s.mesh.view());
