@@ -124,6 +124,10 @@ if(GROVE_CLI)
   add_executable(grove_warp_model bench/analysis/warp_model.cpp)
   target_link_libraries(grove_warp_model PRIVATE grove CLI11::CLI11)
   target_compile_options(grove_warp_model PRIVATE ${GROVE_HOST_FLAGS})
+  # The full-size agreement check of the CPU kernels (bench/analysis/agree.cpp).
+  add_executable(grove_agree bench/analysis/agree.cpp)
+  target_link_libraries(grove_agree PRIVATE grove CLI11::CLI11)
+  target_compile_options(grove_agree PRIVATE ${GROVE_HOST_FLAGS})
 endif()
 
 if(GROVE_TESTS)

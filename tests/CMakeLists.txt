@@ -25,6 +25,8 @@ set_tests_properties(cli_build_cwbvh PROPERTIES PASS_REGULAR_EXPRESSION "cwbvh c
 # The SIMT cost model runs end to end on a generated scene (its figures are not checked).
 add_test(NAME warp_model COMMAND grove_warp_model terrain:20000 --width 64 --height 32 --every 1)
 set_tests_properties(warp_model PROPERTIES PASS_REGULAR_EXPRESSION "diffuse +afra, 4-entry cache" TIMEOUT 120)
+add_test(NAME agree COMMAND grove_agree terrain:20000 --width 64 --height 48 --spp 4)
+set_tests_properties(agree PROPERTIES PASS_REGULAR_EXPRESSION "all kernels agree" TIMEOUT 120)
 
 # The benchmark study (bench/): the Python side needs numpy, scipy, matplotlib, pytest and
 # jsonschema in GROVE_PYTHON (the Makefile's python-deps makes .venv and passes it).
