@@ -2,6 +2,7 @@
 // bit for bit against the CPU generators.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <memory>
@@ -323,6 +324,9 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
                 trace_cpu(cpu_bvh.view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
                 check_all_kernels(s.mesh, d.view(), rays, ref, name + "/" + s.views[v].name + "/" + to_string(t));
             }
+            // Progress, so that a run cut off by a time limit says how far it got.
+            std::printf("[ checked  ] %s/%s at %dx%d x %d\n", name.c_str(), s.views[v].name.c_str(), w, h, spp);
+            std::fflush(stdout);
         }
     }
 }
