@@ -123,7 +123,9 @@ GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, V
                         ? div_rn(num_f, den_f)
                         : static_cast<float>(ddiv_rn(num, den));
     const float inv_det = div_rn(1.0f, det);
-    if (!(t >= tmin && t <= tmax)) return false;
+    // (An infinite t, from a ray all but parallel to the plane, is rounding: it crosses the
+    // triangle, so the exact distance is finite. Rays with tmax = inf must not hit at inf.)
+    if (!(t >= tmin && t <= tmax) || t > 3.40282347e38f) return false;
     t_out = t;
     u_out = mul_rn(V, inv_det);
     v_out = mul_rn(W, inv_det);
