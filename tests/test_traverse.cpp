@@ -123,7 +123,9 @@ TEST(Traverse, HitsStayInTheirTrianglesBoxes) {
         const Ray r{{24.9018402f, 41.599472f, -63.3274612f}, 0.0f, {-0.628604114f, 0.565491199f, -0.533925653f},
                     std::numeric_limits<float>::infinity()};
         float t, u, v;
-        if (ray_triangle(r, make_ray_tri_pre(r), a, b, c, r.tmin, r.tmax, t, u, v)) EXPECT_TRUE(in_box(r, a, b, c, t)) << t;
+        if (ray_triangle(r, make_ray_tri_pre(r), a, b, c, r.tmin, r.tmax, t, u, v)) {
+            EXPECT_TRUE(in_box(r, a, b, c, t)) << t;
+        }
     }
     {
         // The ray leaves the triangle's plane (y = 22.8178005 below its origin): no hit at t > 0.
