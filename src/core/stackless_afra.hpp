@@ -191,10 +191,27 @@ GROVE_HD bool stackless_afra_step(AfraCursor<Bits, Cached>& c, const NodeLoader&
     return entered || afra_backtrack<AnyHit>(c, load_node, bpre, ray.tmin, hit.t, up);
 }
 
-// The same traversal in Aila & Laine's while-while shape: visit (and backtrack through) inner
-// nodes until one hands back leaves, then intersect them. Per ray it does exactly what
-// trace_stackless_afra does, in the same order; on a GPU the lanes that reach a leaf wait at the
-// inner loop's end, so a warp tests its leaves together instead of one lane's at every node.
+// One round of the while-while shape: visit (and backtrack through) inner nodes until one hands
+// back leaves, then intersect them. `entered` false: backtrack from `up` before the next visit
+// (it starts true, with leaf0, leaf1 and up unused). Returns false when the ray is done.
+template <bool AnyHit, class Bits, int Cached, class NodeLoader, class TriLoader>
+GROVE_HD bool afra_ww_round(AfraCursor<Bits, Cached>& c, const NodeLoader& load_node, const TriLoader& load_tri,
+                            const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre, Hit& hit, bool& entered,
+                            int32_t& leaf0, int32_t& leaf1, int32_t& up) {
+    for (;;) {
+        if (!entered && !afra_backtrack<AnyHit>(c, load_node, bpre, ray.tmin, hit.t, up)) return false;
+        entered = afra_visit(c, load_node, bpre, ray.tmin, hit.t, leaf0, leaf1, up);
+        if (leaf0 < 0) break;
+    }
+    if (intersect_leaf<AnyHit>(leaf0, load_tri, ray, tpre, hit) && AnyHit) return false;
+    if (leaf1 < 0 && intersect_leaf<AnyHit>(leaf1, load_tri, ray, tpre, hit) && AnyHit) return false;
+    return true;
+}
+
+// The same traversal in Aila & Laine's while-while shape, round after round. Per ray it does
+// exactly what trace_stackless_afra does, in the same order; on a GPU the lanes that reach a
+// leaf wait at the inner loop's end, so a warp tests its leaves together instead of one lane's
+// at every node.
 template <bool AnyHit, class Bits, int Cached = 2, class NodeLoader, class TriLoader>
 GROVE_HD Hit trace_stackless_afra_ww(const NodeLoader& load_node, const TriLoader& load_tri, Ray ray) {
     const RayBoxPre bpre = make_ray_box_pre(ray);
@@ -202,16 +219,10 @@ GROVE_HD Hit trace_stackless_afra_ww(const NodeLoader& load_node, const TriLoade
     Hit hit = miss_hit(ray);
     AfraCursor<Bits, Cached> c;
     int32_t leaf0 = 0, leaf1 = 0, up = 0;
-    bool entered = true;  // false: backtrack (after the leaves) before the next visit
-    for (;;) {
-        for (;;) {
-            if (!entered && !afra_backtrack<AnyHit>(c, load_node, bpre, ray.tmin, hit.t, up)) return hit;
-            entered = afra_visit(c, load_node, bpre, ray.tmin, hit.t, leaf0, leaf1, up);
-            if (leaf0 < 0) break;
-        }
-        if (intersect_leaf<AnyHit>(leaf0, load_tri, ray, tpre, hit) && AnyHit) return hit;
-        if (leaf1 < 0 && intersect_leaf<AnyHit>(leaf1, load_tri, ray, tpre, hit) && AnyHit) return hit;
+    bool entered = true;
+    while (afra_ww_round<AnyHit>(c, load_node, load_tri, ray, bpre, tpre, hit, entered, leaf0, leaf1, up)) {
     }
+    return hit;
 }
 
 template <bool AnyHit, class Bits, int Cached = 2, class NodeLoader, class TriLoader>

@@ -84,22 +84,10 @@ __global__ void GROVE_TRACE_BOUNDS stackless_afra_df_kernel(KParams p) {
         // not exhausted always fetches, and lane 0 gets a ray unless base >= n).
         if (!__any_sync(kFull, ray_index >= 0)) break;
         if constexpr (WhileWhile) {
-            if (ray_index >= 0) {
-                bool done = false;
-                for (;;) {
-                    if (!entered && !afra_backtrack<AnyHit>(c, ln, bpre, ray.tmin, hit.t, up)) {
-                        done = true;
-                        break;
-                    }
-                    entered = afra_visit(c, ln, bpre, ray.tmin, hit.t, leaf0, leaf1, up);
-                    if (leaf0 < 0) break;
-                }
-                if (!done) done = intersect_leaf<AnyHit>(leaf0, lt, ray, tpre, hit) && AnyHit;
-                if (!done && leaf1 < 0) done = intersect_leaf<AnyHit>(leaf1, lt, ray, tpre, hit) && AnyHit;
-                if (done) {
-                    store_hit(p.hits, ray_index, hit);
-                    ray_index = -1;
-                }
+            if (ray_index >= 0 &&
+                !afra_ww_round<AnyHit>(c, ln, lt, ray, bpre, tpre, hit, entered, leaf0, leaf1, up)) {
+                store_hit(p.hits, ray_index, hit);
+                ray_index = -1;
             }
             // the vote on a refill is at the loop head
         } else {

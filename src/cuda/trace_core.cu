@@ -1,6 +1,7 @@
 // The simplest kernels: one thread per ray running the core's per-ray bodies unchanged.
 // They are the baselines the warp-level kernels are measured against.
 #include "src/cuda/trace_common.cuh"
+#include "src/cuda/warp_launch.cuh"
 
 namespace grove::cuda {
 namespace {
@@ -18,16 +19,13 @@ __global__ void __launch_bounds__(128) core_kernel(BvhView bvh, const Ray* rays,
 
 template <bool Stackless>
 TraceLaunch launch(const TraceArgs& a) {
-    const int block = 128;
-    const int grid = grid_for(a.n, block);
+    static warp::LaunchCache cache[2];
     const auto k = a.any_hit ? core_kernel<true, Stackless> : core_kernel<false, Stackless>;
-    k<<<grid, block, 0, a.stream>>>(a.bvh, a.rays, a.hits, a.n);
+    const warp::LaunchCache& c = warp::launch_config(k, cache[a.any_hit ? 1 : 0], a, 128);
+    const int grid = grid_for(a.n, c.block);
+    k<<<grid, c.block, 0, a.stream>>>(a.bvh, a.rays, a.hits, a.n);
     GROVE_CUDA_CHECK_LAUNCH("core_kernel");
-    cudaFuncAttributes attr{};
-    GROVE_CUDA_CHECK(cudaFuncGetAttributes(&attr, k));
-    int per_sm = 0;
-    GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
-    return {block, grid, "", per_sm, attr.numRegs, static_cast<int>(attr.localSizeBytes), 0};
+    return {c.block, grid, "", c.blocks_per_sm, c.registers, c.local_bytes, 0};
 }
 
 }  // namespace

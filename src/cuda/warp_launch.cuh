@@ -74,23 +74,33 @@ struct LaunchCache {
     int local_bytes = 0;
 };
 
-// Block size and resident blocks per SM from the device, cached per kernel (trace() holds a
-// lock around the launch, so the statics are not raced).
+// What a kernel uses at `block` threads: resident blocks per SM, registers, local bytes.
 template <class KernelFn>
-const LaunchCache& launch_config(KernelFn k, LaunchCache& c, const TraceArgs& a) {
+LaunchCache kernel_resources(KernelFn k, int device, int block) {
+    int per_sm = 0;
+    GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
+    cudaFuncAttributes attr{};
+    GROVE_CUDA_CHECK(cudaFuncGetAttributes(&attr, k));
+    return {device, block, std::max(1, per_sm), attr.numRegs, static_cast<int>(attr.localSizeBytes)};
+}
+
+// Block size (from occupancy, or `fixed_block`) and the kernel's resources, cached per kernel
+// and device: queried once, not at every launch (trace() holds a lock around the launch, so the
+// statics are not raced).
+template <class KernelFn>
+const LaunchCache& launch_config(KernelFn k, LaunchCache& c, const TraceArgs& a, int fixed_block = 0) {
     int dev = 0;
     GROVE_CUDA_CHECK(cudaGetDevice(&dev));
     if (c.device != dev) {
-        const int limit =
-            std::max(32, std::min(max_block, a.max_threads_per_sm > 0 ? a.max_threads_per_sm : max_block));
-        int min_grid = 0, block = 0;
-        GROVE_CUDA_CHECK(cudaOccupancyMaxPotentialBlockSize(&min_grid, &block, k, 0, limit));
-        block = std::max(32, block & ~31);  // the warp-uniform loops need whole warps
-        int per_sm = 0;
-        GROVE_CUDA_CHECK(cudaOccupancyMaxActiveBlocksPerMultiprocessor(&per_sm, k, block, 0));
-        cudaFuncAttributes attr{};
-        GROVE_CUDA_CHECK(cudaFuncGetAttributes(&attr, k));
-        c = {dev, block, std::max(1, per_sm), attr.numRegs, static_cast<int>(attr.localSizeBytes)};
+        int block = fixed_block;
+        if (block <= 0) {
+            const int limit =
+                std::max(32, std::min(max_block, a.max_threads_per_sm > 0 ? a.max_threads_per_sm : max_block));
+            int min_grid = 0;
+            GROVE_CUDA_CHECK(cudaOccupancyMaxPotentialBlockSize(&min_grid, &block, k, 0, limit));
+            block = std::max(32, block & ~31);  // the warp-uniform loops need whole warps
+        }
+        c = kernel_resources(k, dev, block);
     }
     return c;
 }
