@@ -84,8 +84,7 @@ __global__ void GROVE_TRACE_BOUNDS stackless_afra_df_kernel(KParams p) {
         // not exhausted always fetches, and lane 0 gets a ray unless base >= n).
         if (!__any_sync(kFull, ray_index >= 0)) break;
         if constexpr (WhileWhile) {
-            if (ray_index >= 0 &&
-                !afra_ww_round<AnyHit>(c, ln, lt, ray, bpre, tpre, hit, entered, leaf0, leaf1, up)) {
+            if (ray_index >= 0 && !afra_ww_round<AnyHit>(c, ln, lt, ray, bpre, tpre, hit, entered, leaf0, leaf1, up)) {
                 store_hit(p.hits, ray_index, hit);
                 ray_index = -1;
             }
