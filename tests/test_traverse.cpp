@@ -120,7 +120,9 @@ TEST(Traverse, HitsStayInTheirTrianglesBoxes) {
     {
         const Vec3 a{-142.735001f, 41.9963989f, -63.6974983f}, b{129.764008f, 41.9963989f, -63.7048988f},
             c{130.218994f, 42.4466019f, -64.160202f};
-        const Ray r{{24.9018402f, 41.599472f, -63.3274612f}, 0.0f, {-0.628604114f, 0.565491199f, -0.533925653f},
+        const Ray r{{24.9018402f, 41.599472f, -63.3274612f},
+                    0.0f,
+                    {-0.628604114f, 0.565491199f, -0.533925653f},
                     std::numeric_limits<float>::infinity()};
         float t, u, v;
         if (ray_triangle(r, make_ray_tri_pre(r), a, b, c, r.tmin, r.tmax, t, u, v)) {
@@ -159,6 +161,90 @@ TEST(Traverse, HitsStayInTheirTrianglesBoxes) {
     EXPECT_GT(hits, 100000);
 }
 
+// Rays grazing the long edges of slivers, from origins up to 8x the scene's magnitude away:
+// the float triangle test accepts points a few ulps of |v - o| outside the exact triangle, so
+// every tree must store boxes that contain them (widen_for_traversal), or a tight box culls a
+// ray that brute force hits. On unwidened boxes this failed for every builder.
+TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<float> u01(0.0f, 1.0f);
+    auto set = [](Vec3& v, int axis, float x) { (axis == 0 ? v.x : (axis == 1 ? v.y : v.z)) = x; };
+    auto v3 = [&](float s) { return Vec3{(u01(rng) * 2 - 1) * s, (u01(rng) * 2 - 1) * s, (u01(rng) * 2 - 1) * s}; };
+    Mesh m;
+    m.name = "slivers";
+    const int tris = 3000;
+    for (int i = 0; i < tris; ++i) {
+        // Architectural slivers: the long edge a-b along an axis (so it lies on a face of the
+        // triangle's box), c off it by down to 1e-4 of the length, half of them flat in a plane
+        // of constant coordinate.
+        const Vec3 p = v3(100.0f);
+        const int ax = i % 3;
+        const float len = 100.0f * u01(rng) + 1.0f, h = len * std::pow(10.0f, -4.0f * u01(rng));
+        Vec3 b = p, c = p;
+        set(b, ax, get(p, ax) + len);
+        set(c, ax, get(p, ax) + len * u01(rng));
+        const int off = (ax + 1 + (i / 3) % 2) % 3;
+        set(c, off, get(p, off) + h);
+        if (i % 2) set(c, 3 - ax - off, get(p, 3 - ax - off) + h * (u01(rng) * 2 - 1));
+        const uint32_t base = static_cast<uint32_t>(m.vertices.size());
+        m.vertices.push_back(p);
+        m.vertices.push_back(b);
+        m.vertices.push_back(c);
+        for (uint32_t k = 0; k < 3; ++k) m.indices.push_back(base + k);
+    }
+    const int64_t n = 100000;
+    std::vector<Ray> rays(n);
+    for (int64_t i = 0; i < n; ++i) {
+        const uint32_t t = static_cast<uint32_t>(u01(rng) * tris) % tris;
+        const Vec3 a = m.vertices[3 * t], b = m.vertices[3 * t + 1];
+        // A point up to 8 ulps of the edge's length outside the edge (so outside the box face
+        // the edge lies on), where the float test may still say hit.
+        Vec3 target = a + (b - a) * u01(rng);
+        const int ax = static_cast<int>(t % 3), off = (ax + 1 + (t / 3) % 2) % 3;
+        set(target, off, get(target, off) - std::fabs(get(b, ax) - get(a, ax)) * u01(rng) * 0x1p-21f);
+        // Mostly from close by, where ray_box's relative slack on the exit distance is
+        // smallest; some from up to 8x the scene's magnitude away.
+        const Vec3 o =
+            i % 4 == 0 ? v3(800.0f) : target + normalize_rn(v3(1.0f)) * std::pow(10.0f, 3.0f * u01(rng) - 2.0f);
+        rays[i] = Ray{o, 0.0f, normalize_rn(target - o), std::numeric_limits<float>::infinity()};
+    }
+    // The ray of the full-size sponza_crytek run (view up, AO ray 7884705) that only the CWBVH
+    // found: it misses prim 58507's box face y = 91.4644012 by 2.1e-6, and the float test
+    // accepts it. Appended as the last triangle and ray.
+    {
+        const uint32_t base = static_cast<uint32_t>(m.vertices.size());
+        m.vertices.push_back({0x1.5cf6fep+6f, 0x1.6ddb8cp+6f, 0x1.25134p+4f});
+        m.vertices.push_back({-0x1.91d2f2p+6f, 0x1.6b18fcp+6f, 0x1.25134p+4f});
+        m.vertices.push_back({-0x1.91d2f2p+6f, 0x1.6ddb8cp+6f, 0x1.25134p+4f});
+        for (uint32_t k = 0; k < 3; ++k) m.indices.push_back(base + k);
+        rays.push_back({{-0x1.04282ap+4f, 0x1.6dfecep+6f, 0x1.2479dap+4f},
+                        0.0f,
+                        {0x1.47ea46p-1f, -0x1.0a1edep-1f, 0x1.21797cp-1f},
+                        50.0f});
+    }
+    const int64_t nr = static_cast<int64_t>(rays.size());
+    std::vector<Hit> ref(nr);
+    trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
+    EXPECT_EQ(ref.back().prim, tris) << "the float test no longer accepts the sponza_crytek ray";
+    int64_t hits = 0;
+    for (const Hit& h : ref) hits += h.prim >= 0;
+    EXPECT_GT(hits, n / 4);
+    for (Builder builder : {Builder::lbvh, Builder::sah}) {
+        BuildConfig cfg;
+        cfg.builder = builder;
+        const HostBvh bvh = build_bvh_cpu(m.view(), cfg);
+        for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
+                            CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
+            SCOPED_TRACE(std::string(to_string(k)) + " " + to_string(builder));
+            std::vector<Hit> got(nr), any(nr);
+            trace_cpu(bvh.view(), rays.data(), got.data(), nr, false, k);
+            EXPECT_TRUE(test::same_closest(m, rays, ref, got));
+            trace_cpu(bvh.view(), rays.data(), any.data(), nr, true, k);
+            EXPECT_TRUE(test::same_occlusion(ref, any));
+        }
+    }
+}
+
 TEST(Traverse, StandardSceneKernelsAgree) {
     if (!test::scenes_dir()) GTEST_SKIP() << "no standard scene folder";
     for (const char* name : {"conference", "sibenik"}) {
@@ -182,8 +268,9 @@ TEST(Traverse, StandardSceneKernelsAgree) {
                 std::vector<Hit> closest(n);
                 trace_cpu(b_l.view(), rays.data(), closest.data(), n, false, CpuKernel::stack);
                 for (const HostBvh* b : {&b_l, &b_s})
-                    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
+                    for (CpuKernel k :
+                         {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
+                          CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
                         SCOPED_TRACE(std::string(name) + " view " + std::to_string(v) + " " + to_string(type) + " " +
                                      to_string(k) + (b == &b_s ? " sah" : " lbvh"));
                         std::vector<Hit> got(n), any(n);
@@ -263,8 +350,10 @@ TEST(Traverse, Bvh4CollapseKeepsEveryLeafOnce) {
             ASSERT_GE(n.count, 2);
             ASSERT_LE(n.count, 4);
             for (int k = 0; k < n.count; ++k) {
-                if (is_leaf_ref(n.child[k])) leaves4.push_back(n.child[k]);
-                else todo.push_back(n.child[k]);
+                if (is_leaf_ref(n.child[k]))
+                    leaves4.push_back(n.child[k]);
+                else
+                    todo.push_back(n.child[k]);
             }
         }
         EXPECT_EQ(reached, static_cast<int64_t>(w.nodes.size()));
@@ -291,8 +380,9 @@ TEST(Traverse, ChildBoxTestMatchesScalar) {
             float v[6];
             for (float& x : v) x = u(rng);
             if (i % 7 == 0) v[1] = v[0];  // a flat slab
-            set_child_box(n, c, Aabb{{std::min(v[0], v[1]), std::min(v[2], v[3]), std::min(v[4], v[5])},
-                                     {std::max(v[0], v[1]), std::max(v[2], v[3]), std::max(v[4], v[5])}});
+            set_child_box(n, c,
+                          Aabb{{std::min(v[0], v[1]), std::min(v[2], v[3]), std::min(v[4], v[5])},
+                               {std::max(v[0], v[1]), std::max(v[2], v[3]), std::max(v[4], v[5])}});
         }
         if (i % 11 == 0) std::swap(n.c1_lo_y, n.c1_hi_y);  // an inverted (empty) range
         Ray r{};
@@ -352,8 +442,17 @@ TEST(Traverse, CwbvhCollapseIsValid) {
         change(w);
         return w;
     };
-    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { w.nodes[0].qhi_x[0] = 0, w.nodes[0].qhi_x[1] = 0, w.nodes[0].qhi_x[2] = 0; }).view(), m.view()), Error);
-    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { std::swap(w.tris[0], w.tris[1]); w.tris[1] = w.tris[0]; }).view(), m.view()), Error);
+    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) {
+                                    w.nodes[0].qhi_x[0] = 0, w.nodes[0].qhi_x[1] = 0, w.nodes[0].qhi_x[2] = 0;
+                                }).view(),
+                                m.view()),
+                 Error);
+    EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) {
+                                    std::swap(w.tris[0], w.tris[1]);
+                                    w.tris[1] = w.tris[0];
+                                }).view(),
+                                m.view()),
+                 Error);
     EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { w.nodes[0].imask ^= 0xFF; }).view(), m.view()), Error);
     EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { w.depth += 1; }).view(), m.view()), Error);
     EXPECT_THROW(validate_cwbvh(corrupt([](HostCwbvh& w) { w.tris.pop_back(); }).view(), m.view()), Error);
@@ -610,10 +709,13 @@ void check_afra_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>& r
 TEST(Traverse, StacklessAfraCacheSizesAgree) {
     BuildConfig sah;
     sah.builder = Builder::sah;
-    const Mesh soup = generate_soup(3000, 11), hair = generate_from_spec("hairball:3000:12"), cat = generate_soup(90, 13);
-    const std::vector<std::pair<const Mesh*, HostBvh>> cases = {
-        {&soup, build_bvh_cpu(soup.view())}, {&soup, build_bvh_cpu(soup.view(), sah)},
-        {&hair, build_bvh_cpu(hair.view(), sah)}, {&cat, test::caterpillar_bvh(cat)}, {&cat, test::comb_bvh(cat)}};
+    const Mesh soup = generate_soup(3000, 11), hair = generate_from_spec("hairball:3000:12"),
+               cat = generate_soup(90, 13);
+    const std::vector<std::pair<const Mesh*, HostBvh>> cases = {{&soup, build_bvh_cpu(soup.view())},
+                                                                {&soup, build_bvh_cpu(soup.view(), sah)},
+                                                                {&hair, build_bvh_cpu(hair.view(), sah)},
+                                                                {&cat, test::caterpillar_bvh(cat)},
+                                                                {&cat, test::comb_bvh(cat)}};
     for (const auto& [m, b] : cases) {
         const std::vector<Ray> rays = test::random_rays(*m, 3000, 5);
         std::vector<Hit> ref(rays.size());

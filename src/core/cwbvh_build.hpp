@@ -8,7 +8,7 @@
 // Which binary subtrees fill a wide node's slots follows the paper's SAH-optimal dynamic
 // program (section 3.1), computed bottom-up first (cwbvh_cost_climb). A leaf takes one slot per
 // three triangles (the meta field's unary count holds at most three), a split leaf's slots each
-// with the tight box of its triangles; a leaf given fewer slots becomes a wide node of its own.
+// with the (widened) box of its triangles; a leaf given fewer slots becomes a wide node of its own.
 // Slots are assigned per ray octant (the paper's section
 // 3.2), greedily: the child farthest back along an octant's diagonal takes that octant's slot,
 // so rays of that octant visit the children roughly front to back.
@@ -49,11 +49,15 @@ GROVE_HD double cwbvh_area(const Aabb& b) {
     const double dx = dsub_rn(b.hi.x, b.lo.x), dy = dsub_rn(b.hi.y, b.lo.y), dz = dsub_rn(b.hi.z, b.lo.z);
     return dadd_rn(dadd_rn(dmul_rn(dx, dy), dmul_rn(dy, dz)), dmul_rn(dz, dx));
 }
+// A run of a split leaf's triangles gets the boxes a binary builder stores for them
+// (widen_for_traversal), with the root box's magnitude as the scene scale: at least the
+// builders' (the root box holds every centroid), so the slack covers the same ray origins.
 GROVE_HD Aabb cwbvh_tris_box(const BvhView& b, int32_t first, int32_t count) {
+    const float scene_scale = box_magnitude(merge(child_box(b.nodes[0], 0), child_box(b.nodes[0], 1)));
     Aabb box = empty_box();
     for (int32_t i = first; i < first + count; ++i) {
         const PackedTri& t = b.tris[i];
-        box = merge(merge(merge(box, t.v0), t.v1), t.v2);
+        box = merge(box, widen_for_traversal(triangle_box(t.v0, t.v1, t.v2), scene_scale));
     }
     return box;
 }

@@ -76,11 +76,11 @@ struct alignas(16) KarrasInfo {
 
 // Scratch of the Karras builder; n leaves (sorted order), n - 1 internal nodes.
 struct KarrasArrays {
-    KarrasInfo* info;      // per internal node
-    int32_t* leaf_up;      // per leaf: (parent << 1) | side
-    int32_t* out_index;    // per internal node: kept flag (1/0), then its exclusive scan
-    BoxSlot* slot;         // 2 per internal node: left by the first arriving child
-    int32_t* visits;       // per internal node, zeroed before stage 4
+    KarrasInfo* info;    // per internal node
+    int32_t* leaf_up;    // per leaf: (parent << 1) | side
+    int32_t* out_index;  // per internal node: kept flag (1/0), then its exclusive scan
+    BoxSlot* slot;       // 2 per internal node: left by the first arriving child
+    int32_t* visits;     // per internal node, zeroed before stage 4
 };
 
 // Stage 3: internal node i. A node is kept as an output node when it covers more than
@@ -89,8 +89,14 @@ template <class Key>
 GROVE_HD void karras_step(const Key* keys, int n, int max_leaf, const KarrasArrays& k, int i) {
     const KarrasNode node = karras_node(keys, n, i);
     const int32_t l = karras_left_child(node), r = karras_right_child(node);
-    if (l >= 0) k.info[l].up = 2 * i; else k.leaf_up[~l] = 2 * i;
-    if (r >= 0) k.info[r].up = 2 * i + 1; else k.leaf_up[~r] = 2 * i + 1;
+    if (l >= 0)
+        k.info[l].up = 2 * i;
+    else
+        k.leaf_up[~l] = 2 * i;
+    if (r >= 0)
+        k.info[r].up = 2 * i + 1;
+    else
+        k.leaf_up[~r] = 2 * i + 1;
     if (i == 0) k.info[0].up = -1;
     k.info[i].first = node.first;
     k.info[i].last = node.last;
@@ -105,7 +111,10 @@ GROVE_HD int32_t karras_output_ref(int32_t first, int32_t last, int32_t out_inde
     return size <= max_leaf ? make_leaf_ref(first, size) : out_index;
 }
 
-GROVE_HD void pack_triangle(const MeshView& m, uint32_t prim, PackedTri* tris, int64_t slot, Aabb& box) {
+// Packs triangle `prim` into tris[slot]; `box` is the box the tree stores for it
+// (widen_for_traversal with the scene's scale).
+GROVE_HD void pack_triangle(const MeshView& m, uint32_t prim, PackedTri* tris, int64_t slot, float scene_scale,
+                            Aabb& box) {
     Vec3 a, b, c;
     load_triangle(m, prim, a, b, c);
     PackedTri t;
@@ -116,7 +125,7 @@ GROVE_HD void pack_triangle(const MeshView& m, uint32_t prim, PackedTri* tris, i
     t.v2 = c;
     t.pad2 = 0.0f;
     tris[slot] = t;
-    box = triangle_box(a, b, c);
+    box = widen_for_traversal(triangle_box(a, b, c), scene_scale);
 }
 
 // A node with its parent unset (-1, the root's value); whoever completes the parent links it.
@@ -168,10 +177,10 @@ GROVE_HD void karras_climb(const KarrasArrays& k, int max_leaf, BvhNode* out, in
 }
 
 // Stage 4 (baseline): the thread of sorted leaf i packs its triangle, then climbs.
-GROVE_HD void karras_bottom_up_step(const MeshView& m, const uint32_t* ids, int max_leaf, const KarrasArrays& k,
-                                    BvhNode* out, PackedTri* tris, int i) {
+GROVE_HD void karras_bottom_up_step(const MeshView& m, const uint32_t* ids, float scene_scale, int max_leaf,
+                                    const KarrasArrays& k, BvhNode* out, PackedTri* tris, int i) {
     Aabb box;
-    pack_triangle(m, ids[i], tris, i, box);
+    pack_triangle(m, ids[i], tris, i, scene_scale, box);
     karras_climb(k, max_leaf, out, i, box,
                  [&](int32_t node, const KarrasInfo&) { return atomic_visit(&k.visits[node]); });
 }
@@ -192,16 +201,16 @@ GROVE_HD void mark_unused_slot(BvhNode& n) {
 GROVE_HD bool is_unused_slot(const BvhNode& n) { return n.child[0] == 0 && n.child[1] == 0; }
 
 struct ApetreiArrays {
-    BoxSlot* slot;     // 2 per split: box, output reference and range end (aux: first for a
-                       // left child, last for a right) of the first arriving child
-    int32_t* visits;   // per split, zeroed
+    BoxSlot* slot;    // 2 per split: box, output reference and range end (aux: first for a
+                      // left child, last for a right) of the first arriving child
+    int32_t* visits;  // per split, zeroed
 };
 
 template <class Key>
-GROVE_HD void apetrei_step(const MeshView& m, const Key* keys, const uint32_t* ids, int n, int max_leaf,
-                           const ApetreiArrays& a, BvhNode* out, PackedTri* tris, int i) {
+GROVE_HD void apetrei_step(const MeshView& m, const Key* keys, const uint32_t* ids, float scene_scale, int n,
+                           int max_leaf, const ApetreiArrays& a, BvhNode* out, PackedTri* tris, int i) {
     Aabb box;
-    pack_triangle(m, ids[i], tris, i, box);
+    pack_triangle(m, ids[i], tris, i, scene_scale, box);
     int first = i, last = i;
     int32_t ref = make_leaf_ref(i, 1);
     for (;;) {
@@ -211,7 +220,10 @@ GROVE_HD void apetrei_step(const MeshView& m, const Key* keys, const uint32_t* i
         if (atomic_visit(&a.visits[p.split]) == 0) return;
         const BoxSlot other = a.slot[2 * p.split + 1 - side];
         const ChildPair c = order_children(side, box, ref, other);
-        if (side == 0) last = other.aux; else first = other.aux;
+        if (side == 0)
+            last = other.aux;
+        else
+            first = other.aux;
         box = merge(c.b0, c.b1);
         const int size = last - first + 1;
         if (first == 0 && last == n - 1) {

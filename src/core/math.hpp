@@ -111,18 +111,14 @@ GROVE_HD float max_exact(float a, float b) { return (a > b || (a == b && !sign_b
 GROVE_HD Vec3 vmin(Vec3 a, Vec3 b) { return {min_exact(a.x, b.x), min_exact(a.y, b.y), min_exact(a.z, b.z)}; }
 GROVE_HD Vec3 vmax(Vec3 a, Vec3 b) { return {max_exact(a.x, b.x), max_exact(a.y, b.y), max_exact(a.z, b.z)}; }
 GROVE_HD float dot(Vec3 a, Vec3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-GROVE_HD Vec3 cross(Vec3 a, Vec3 b) {
-    return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
-}
+GROVE_HD Vec3 cross(Vec3 a, Vec3 b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
 GROVE_HD float length(Vec3 a) { return std::sqrt(dot(a, a)); }
 
 // Exactly rounded versions (no contraction), for bit-identical host/device results.
 GROVE_HD Vec3 add_rn(Vec3 a, Vec3 b) { return {add_rn(a.x, b.x), add_rn(a.y, b.y), add_rn(a.z, b.z)}; }
 GROVE_HD Vec3 sub_rn(Vec3 a, Vec3 b) { return {sub_rn(a.x, b.x), sub_rn(a.y, b.y), sub_rn(a.z, b.z)}; }
 GROVE_HD Vec3 scale_rn(Vec3 a, float s) { return {mul_rn(a.x, s), mul_rn(a.y, s), mul_rn(a.z, s)}; }
-GROVE_HD float dot_rn(Vec3 a, Vec3 b) {
-    return add_rn(add_rn(mul_rn(a.x, b.x), mul_rn(a.y, b.y)), mul_rn(a.z, b.z));
-}
+GROVE_HD float dot_rn(Vec3 a, Vec3 b) { return add_rn(add_rn(mul_rn(a.x, b.x), mul_rn(a.y, b.y)), mul_rn(a.z, b.z)); }
 GROVE_HD Vec3 cross_rn(Vec3 a, Vec3 b) {
     return {sub_rn(mul_rn(a.y, b.z), mul_rn(a.z, b.y)), sub_rn(mul_rn(a.z, b.x), mul_rn(a.x, b.z)),
             sub_rn(mul_rn(a.x, b.y), mul_rn(a.y, b.x))};
@@ -156,14 +152,31 @@ GROVE_HD bool box_contains(Aabb outer, Aabb inner) {
     return inner.lo.x >= outer.lo.x && inner.lo.y >= outer.lo.y && inner.lo.z >= outer.lo.z &&
            inner.hi.x <= outer.hi.x && inner.hi.y <= outer.hi.y && inner.hi.z <= outer.hi.z;
 }
+// The largest coordinate magnitude of a box (0 for an empty or non-finite one).
+GROVE_HD float box_magnitude(Aabb b) {
+    if (box_is_empty(b)) return 0.0f;
+    const float m =
+        max_exact(max_exact(max_exact(fabsf(b.lo.x), fabsf(b.hi.x)), max_exact(fabsf(b.lo.y), fabsf(b.hi.y))),
+                  max_exact(fabsf(b.lo.z), fabsf(b.hi.z)));
+    return is_finite(m) ? m : 0.0f;
+}
+// The box a tree stores for a triangle: its exact box widened by 2^-18 (64 float ulps) of the
+// triangle's and the scene's coordinate magnitude (`scene_scale`, at least that of the
+// triangles' centroids). The watertight test works on vertices translated to the ray origin
+// and sheared in float, so it accepts points up to ~4 ulps of |v - o| outside the exact
+// triangle; without the slack a tight box could cull a ray the triangle test (and brute
+// force) would hit, so kernels on different trees disagreed. 64 ulps cover ray origins out to
+// ~15x the scene's magnitude. Exactly rounded, so CPU and GPU trees stay equal.
+GROVE_HD Aabb widen_for_traversal(Aabb b, float scene_scale) {
+    const float e = mul_rn(add_rn(box_magnitude(b), scene_scale), 0x1p-18f);
+    return {sub_rn(b.lo, Vec3{e, e, e}), add_rn(b.hi, Vec3{e, e, e})};
+}
 GROVE_HD float half_area(Aabb b) {
     if (box_is_empty(b)) return 0.0f;
     const Vec3 d = b.hi - b.lo;
     return d.x * d.y + d.y * d.z + d.z * d.x;
 }
-GROVE_HD int largest_axis(Vec3 d) {
-    return (d.x >= d.y && d.x >= d.z) ? 0 : (d.y >= d.z ? 1 : 2);
-}
+GROVE_HD int largest_axis(Vec3 d) { return (d.x >= d.y && d.x >= d.z) ? 0 : (d.y >= d.z ? 1 : 2); }
 GROVE_HD float get(Vec3 v, int axis) { return axis == 0 ? v.x : (axis == 1 ? v.y : v.z); }
 
 }  // namespace grove

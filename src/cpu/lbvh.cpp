@@ -1,13 +1,14 @@
 // CPU LBVH: the four Karras stages and Apetrei's fused pass, on the shared per-element code.
-#include <algorithm>
-#include <vector>
+#include "src/core/lbvh.hpp"
 
 #include <tbb/parallel_reduce.h>
 #include <tbb/parallel_sort.h>
 
+#include <algorithm>
+#include <vector>
+
 #include "grove/cpu.hpp"
 #include "grove/error.hpp"
-#include "src/core/lbvh.hpp"
 #include "src/cpu/lbvh_cpu.hpp"
 #include "src/cpu/parallel.hpp"
 #include "src/cpu/timer.hpp"
@@ -26,13 +27,16 @@ Aabb centroid_bounds_cpu(const MeshView& m) {
         [](Aabb a, Aabb b) { return merge(a, b); });
 }
 
+// Returns the scene scale for widen_for_traversal: the centroid bounds' magnitude.
 template <class Key>
-void morton_codes(const MeshView& m, std::vector<Key>& keys, std::vector<uint32_t>& ids) {
+float morton_codes(const MeshView& m, std::vector<Key>& keys, std::vector<uint32_t>& ids) {
     const int64_t n = m.triangle_count;
-    const MortonFrame frame = make_morton_frame(centroid_bounds_cpu(m), MortonTraits<Key>::bits_per_axis);
+    const Aabb cb = centroid_bounds_cpu(m);
+    const MortonFrame frame = make_morton_frame(cb, MortonTraits<Key>::bits_per_axis);
     keys.resize(n);
     ids.resize(n);
     cpu::for_each_index(n, [&](int64_t i) { morton_step<Key>(m, frame, keys.data(), ids.data(), i); });
+    return box_magnitude(cb);
 }
 
 // (key, id) order is what a stable radix sort of keys with ids as values gives.
@@ -55,7 +59,7 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
     const int max_leaf = cfg.max_leaf_size;
     std::vector<Key> keys;
     std::vector<uint32_t> ids;
-    morton_codes<Key>(m, keys, ids);
+    const float scene_scale = morton_codes<Key>(m, keys, ids);
     const double t_morton = sw.lap_ms();
     sort_pairs<Key>(keys, ids);
     const double t_sort = sw.lap_ms();
@@ -67,7 +71,7 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
         Aabb box = empty_box();
         for (int i = 0; i < n; ++i) {
             Aabb b;
-            pack_triangle(m, ids[i], bvh.tris.data(), i, b);
+            pack_triangle(m, ids[i], bvh.tris.data(), i, scene_scale, b);
             box = merge(box, b);
         }
         bvh.nodes = {single_leaf_root(box, n)};
@@ -78,8 +82,8 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
         bvh.nodes.assign(n, BvhNode{});
         const ApetreiArrays a{slot.data(), visits.data()};
         cpu::for_each_index(n, [&](int64_t i) {
-            apetrei_step<Key>(m, keys.data(), ids.data(), n, max_leaf, a, bvh.nodes.data(), bvh.tris.data(),
-                              static_cast<int>(i));
+            apetrei_step<Key>(m, keys.data(), ids.data(), scene_scale, n, max_leaf, a, bvh.nodes.data(),
+                              bvh.tris.data(), static_cast<int>(i));
         });
         t_boxes = sw.lap_ms();
     } else {
@@ -87,7 +91,8 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
         std::vector<int32_t> leaf_up(n), out_index(n - 1), visits(n - 1, 0);
         std::vector<BoxSlot> slot(2 * (n - 1));
         const KarrasArrays k{info.data(), leaf_up.data(), out_index.data(), slot.data(), visits.data()};
-        cpu::for_each_index(n - 1, [&](int64_t i) { karras_step<Key>(keys.data(), n, max_leaf, k, static_cast<int>(i)); });
+        cpu::for_each_index(n - 1,
+                            [&](int64_t i) { karras_step<Key>(keys.data(), n, max_leaf, k, static_cast<int>(i)); });
         // Exclusive scan of the kept flags gives the compact output index of each kept node.
         int32_t kept = 0;
         for (int i = 0; i < n - 1; ++i) {
@@ -98,7 +103,8 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
         t_hier = sw.lap_ms();
         bvh.nodes.resize(kept);
         cpu::for_each_index(n, [&](int64_t i) {
-            karras_bottom_up_step(m, ids.data(), max_leaf, k, bvh.nodes.data(), bvh.tris.data(), static_cast<int>(i));
+            karras_bottom_up_step(m, ids.data(), scene_scale, max_leaf, k, bvh.nodes.data(), bvh.tris.data(),
+                                  static_cast<int>(i));
         });
         t_boxes = sw.lap_ms();
     }

@@ -1,9 +1,9 @@
 // Binned-SAH top-down builder: the quality reference (Wald 2007 binning, all three axes).
+#include <tbb/task_group.h>
+
 #include <algorithm>
 #include <memory>
 #include <vector>
-
-#include <tbb/task_group.h>
 
 #include "grove/error.hpp"
 #include "src/core/lbvh.hpp"
@@ -120,10 +120,10 @@ struct SahBuilder {
                 grow(acc, ab[b].box);
                 cnt += ab[b].count;
                 if (cnt == 0 || right_count[b + 1] == 0) continue;
-                const float cost = sah_traversal_cost +
-                                   sah_intersection_cost *
-                                       (half_area(acc) * cnt + right_area[b + 1] * right_count[b + 1]) /
-                                       (parent_area > 0.0f ? parent_area : 1.0f);
+                const float cost =
+                    sah_traversal_cost + sah_intersection_cost *
+                                             (half_area(acc) * cnt + right_area[b + 1] * right_count[b + 1]) /
+                                             (parent_area > 0.0f ? parent_area : 1.0f);
                 if (cost < best_cost) {
                     best_cost = cost;
                     best_axis = axis;
@@ -148,9 +148,8 @@ struct SahBuilder {
             });
         } else {
             const float l = lo[best_axis], sc = scale[best_axis];
-            const auto it = std::partition(begin, end, [&](const PrimRef& r) {
-                return bin_of(r.box, best_axis, l, sc) <= best_bin;
-            });
+            const auto it = std::partition(
+                begin, end, [&](const PrimRef& r) { return bin_of(r.box, best_axis, l, sc) <= best_bin; });
             mid = static_cast<int>(it - refs.begin());
             if (mid == first || mid == first + count) mid = first + count / 2;
         }
@@ -181,8 +180,8 @@ struct Flattener {
             const int32_t first = static_cast<int32_t>(bvh.tris.size());
             for (int i = c.first; i < c.first + c.count; ++i) {
                 bvh.tris.emplace_back();
-                Aabb b;
-                pack_triangle(mesh, refs[i].prim, bvh.tris.data(), bvh.tris.size() - 1, b);
+                Aabb b;  // unused: the node boxes come from the (widened) refs
+                pack_triangle(mesh, refs[i].prim, bvh.tris.data(), bvh.tris.size() - 1, 0.0f, b);
             }
             return make_leaf_ref(first, c.count);
         }
@@ -204,8 +203,14 @@ HostBvh build_sah_cpu(const MeshView& m, const BuildConfig& cfg, BuildStats* sta
     cpu::Stopwatch sw;
     const int64_t n = m.triangle_count;
     std::vector<PrimRef> refs(n);
-    cpu::for_each_index(n, [&](int64_t i) { refs[i] = {prim_box(m, static_cast<uint32_t>(i)), static_cast<uint32_t>(i)}; });
+    cpu::for_each_index(n, [&](int64_t i) {
+        refs[i] = {prim_box(m, static_cast<uint32_t>(i)), static_cast<uint32_t>(i)};
+    });
     Aabb box, cb;
+    bounds_of(refs, 0, static_cast<int>(n), box, cb);
+    // The boxes the tree stores (widen_for_traversal), as the LBVH builders widen theirs.
+    const float scene_scale = box_magnitude(cb);
+    cpu::for_each_index(n, [&](int64_t i) { refs[i].box = widen_for_traversal(refs[i].box, scene_scale); });
     bounds_of(refs, 0, static_cast<int>(n), box, cb);
     SahBuilder b{refs, cfg.max_leaf_size, cfg.sah_bins};
     std::unique_ptr<TmpNode> root = b.build(0, static_cast<int>(n), box, cb, 0);

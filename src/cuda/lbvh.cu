@@ -20,7 +20,7 @@ struct BuildWorkspace::Impl {
     DeviceBuffer info, leaf_up, flags, out_index, slot, visits;
     DeviceBuffer cub_temp;
     size_t cub_bytes = 0;
-    DeviceBuffer small;  // centroid bounds (6 ordered ints), Morton frame, node count, stats
+    DeviceBuffer small;             // centroid bounds (6 ordered ints), Morton frame, node count, stats
     int32_t* host_count = nullptr;  // pinned
     cudaEvent_t ev[6]{};
     Impl() {
@@ -41,6 +41,7 @@ namespace {
 struct SmallBlock {
     int32_t bounds[6];  // ordered-int encoded min xyz, max xyz
     MortonFrame frame;
+    float scene_scale;  // widen_for_traversal's: the centroid bounds' magnitude
     int32_t node_count;
     int32_t depth;
     double sah_sum;
@@ -74,8 +75,10 @@ __global__ void __launch_bounds__(reduce_block) centroid_bounds_kernel(MeshView 
     for (int k = 0; k < 6; ++k) {
         const float r = Reduce(tmp).Reduce(v[k], [](float a, float b) { return min_exact(a, b); });
         if (threadIdx.x == 0) {
-            if (k < 3) atomicMin(&s->bounds[k], float_to_ordered(r));
-            else atomicMax(&s->bounds[k], float_to_ordered(-r));
+            if (k < 3)
+                atomicMin(&s->bounds[k], float_to_ordered(r));
+            else
+                atomicMax(&s->bounds[k], float_to_ordered(-r));
         }
         __syncthreads();  // tmp is reused
     }
@@ -86,6 +89,7 @@ __global__ void make_frame_kernel(SmallBlock* s, int bits_per_axis) {
     b.lo = {ordered_to_float(s->bounds[0]), ordered_to_float(s->bounds[1]), ordered_to_float(s->bounds[2])};
     b.hi = {ordered_to_float(s->bounds[3]), ordered_to_float(s->bounds[4]), ordered_to_float(s->bounds[5])};
     s->frame = make_morton_frame(b, bits_per_axis);
+    s->scene_scale = box_magnitude(b);
 }
 
 template <class Key>
@@ -99,9 +103,10 @@ __global__ void karras_kernel(const Key* keys, int n, int max_leaf, KarrasArrays
     GROVE_GRID_STRIDE(i, n - 1) karras_step<Key>(keys, n, max_leaf, k, static_cast<int>(i));
 }
 
-__global__ void bottom_up_kernel(MeshView m, const uint32_t* ids, int n, int max_leaf, KarrasArrays k, BvhNode* out,
-                                 PackedTri* tris) {
-    GROVE_GRID_STRIDE(i, n) karras_bottom_up_step(m, ids, max_leaf, k, out, tris, static_cast<int>(i));
+__global__ void bottom_up_kernel(MeshView m, const uint32_t* ids, const SmallBlock* s, int n, int max_leaf,
+                                 KarrasArrays k, BvhNode* out, PackedTri* tris) {
+    const float scale = s->scene_scale;
+    GROVE_GRID_STRIDE(i, n) karras_bottom_up_step(m, ids, scale, max_leaf, k, out, tris, static_cast<int>(i));
 }
 
 // Stage 4 with shared memory (the seed's variant): a block owns a chunk of `block` sorted
@@ -112,11 +117,11 @@ __global__ void bottom_up_kernel(MeshView m, const uint32_t* ids, int n, int max
 // loop iterations, so all of them reach each __syncthreads() (partial chunks included).
 constexpr int shared_block = 256;
 
-
-__global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView m, const uint32_t* ids, int n,
-                                                                        int max_leaf, KarrasArrays k, BvhNode* out,
-                                                                        PackedTri* tris) {
+__global__ void __launch_bounds__(shared_block)
+    bottom_up_shared_kernel(MeshView m, const uint32_t* ids, const SmallBlock* s, int n, int max_leaf, KarrasArrays k,
+                            BvhNode* out, PackedTri* tris) {
     __shared__ int32_t s_visits[shared_block];
+    const float scale = s->scene_scale;
     const int64_t chunks = (n + shared_block - 1) / shared_block;
     for (int64_t chunk = blockIdx.x; chunk < chunks; chunk += gridDim.x) {
         const int lo = static_cast<int>(chunk * shared_block);
@@ -126,7 +131,7 @@ __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView
         const int i = lo + static_cast<int>(threadIdx.x);
         if (i < n) {
             Aabb box;
-            pack_triangle(m, ids[i], tris, i, box);
+            pack_triangle(m, ids[i], tris, i, scale, box);
             // A node inside the chunk: a block-scope counter in shared memory. Its slots stay
             // in global memory (the same SM's L1), ordered by the counter's block-scope
             // acq_rel: slots in shared memory were a little faster, but racecheck, which does
@@ -142,17 +147,19 @@ __global__ void __launch_bounds__(shared_block) bottom_up_shared_kernel(MeshView
 }
 
 template <class Key>
-__global__ void apetrei_kernel(MeshView m, const Key* keys, const uint32_t* ids, int n, int max_leaf, ApetreiArrays a,
-                               BvhNode* out, PackedTri* tris) {
-    GROVE_GRID_STRIDE(i, n) apetrei_step<Key>(m, keys, ids, n, max_leaf, a, out, tris, static_cast<int>(i));
+__global__ void apetrei_kernel(MeshView m, const Key* keys, const uint32_t* ids, const SmallBlock* s, int n,
+                               int max_leaf, ApetreiArrays a, BvhNode* out, PackedTri* tris) {
+    const float scale = s->scene_scale;
+    GROVE_GRID_STRIDE(i, n) apetrei_step<Key>(m, keys, ids, scale, n, max_leaf, a, out, tris, static_cast<int>(i));
 }
 
-__global__ void single_leaf_kernel(MeshView m, const uint32_t* ids, int n, BvhNode* out, PackedTri* tris) {
+__global__ void single_leaf_kernel(MeshView m, const uint32_t* ids, const SmallBlock* s, int n, BvhNode* out,
+                                   PackedTri* tris) {
     if (blockIdx.x != 0 || threadIdx.x != 0) return;
     Aabb box = empty_box();
     for (int i = 0; i < n; ++i) {
         Aabb b;
-        pack_triangle(m, ids[i], tris, i, b);
+        pack_triangle(m, ids[i], tris, i, s->scene_scale, b);
         box = merge(box, b);
     }
     out[0] = single_leaf_root(box, n);
@@ -208,8 +215,8 @@ size_t sort_temp_bytes(int64_t n, int key_bytes) {
 }
 
 template <class Key>
-BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl& w, DeviceBvh& out,
-                 cudaStream_t st, bool timed) {
+BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl& w, DeviceBvh& out, cudaStream_t st,
+                 bool timed) {
     const int n = static_cast<int>(m.triangle_count);
     const int max_leaf = cfg.max_leaf_size;
     const int nb = cfg.block_count;
@@ -241,14 +248,15 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
     cub::DoubleBuffer<Key> dk(keys0, keys1);
     cub::DoubleBuffer<uint32_t> dv(ids0, ids1);
     size_t temp = w.cub_bytes;
-    GROVE_CUDA_CHECK(cub::DeviceRadixSort::SortPairs(w.cub_temp.data(), temp, dk, dv, n, 0, MortonTraits<Key>::bits, st));
+    GROVE_CUDA_CHECK(
+        cub::DeviceRadixSort::SortPairs(w.cub_temp.data(), temp, dk, dv, n, 0, MortonTraits<Key>::bits, st));
     const Key* keys = dk.Current();
     const uint32_t* ids = dv.Current();
     mark(2);
 
     int32_t node_count = 0;
     if (n <= max_leaf) {
-        single_leaf_kernel<<<1, 1, 0, st>>>(m, ids, n, nodes, tris);
+        single_leaf_kernel<<<1, 1, 0, st>>>(m, ids, small, n, nodes, tris);
         GROVE_CUDA_CHECK_LAUNCH("single_leaf_kernel");
         mark(3);
         mark(4);
@@ -257,7 +265,7 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
         const ApetreiArrays a{w.slot.as<BoxSlot>(), w.visits.as<int32_t>()};
         GROVE_CUDA_CHECK(cudaMemsetAsync(a.visits, 0, sizeof(int32_t) * (n - 1), st));
         mark(3);
-        apetrei_kernel<Key><<<grid_for(n, block, nb), block, 0, st>>>(m, keys, ids, n, max_leaf, a, nodes, tris);
+        apetrei_kernel<Key><<<grid_for(n, block, nb), block, 0, st>>>(m, keys, ids, small, n, max_leaf, a, nodes, tris);
         GROVE_CUDA_CHECK_LAUNCH("apetrei_kernel");
         mark(4);
         node_count = n;
@@ -277,10 +285,10 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
         mark(3);
         if (cfg.variant == LbvhVariant::shared_memory) {
             const int grid = grid_for(n, shared_block, nb);
-            bottom_up_shared_kernel<<<grid, shared_block, 0, st>>>(m, ids, n, max_leaf, k2, nodes, tris);
+            bottom_up_shared_kernel<<<grid, shared_block, 0, st>>>(m, ids, small, n, max_leaf, k2, nodes, tris);
             GROVE_CUDA_CHECK_LAUNCH("bottom_up_shared_kernel");
         } else {
-            bottom_up_kernel<<<grid_for(n, block, nb), block, 0, st>>>(m, ids, n, max_leaf, k2, nodes, tris);
+            bottom_up_kernel<<<grid_for(n, block, nb), block, 0, st>>>(m, ids, small, n, max_leaf, k2, nodes, tris);
             GROVE_CUDA_CHECK_LAUNCH("bottom_up_kernel");
         }
         mark(4);
@@ -304,7 +312,8 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
         stats.total_ms = total;
     }
     if (node_count == 0) {
-        GROVE_CUDA_CHECK(cudaMemcpyAsync(w.host_count, &small->node_count, sizeof(int32_t), cudaMemcpyDeviceToHost, st));
+        GROVE_CUDA_CHECK(
+            cudaMemcpyAsync(w.host_count, &small->node_count, sizeof(int32_t), cudaMemcpyDeviceToHost, st));
         GROVE_CUDA_CHECK(cudaStreamSynchronize(st));
         node_count = *w.host_count;
     }
