@@ -161,7 +161,7 @@ TEST(Traverse, HitsStayInTheirTrianglesBoxes) {
     EXPECT_GT(hits, 100000);
 }
 
-// Rays grazing the long edges of slivers, from origins up to 8x the scene's magnitude away:
+// Rays grazing the long edges of slivers, from close by and from up to 4x the scene's magnitude away:
 // the float triangle test accepts points a few ulps of |v - o| outside the exact triangle, so
 // every tree must store boxes that contain them (widen_for_traversal), or a tight box culls a
 // ray that brute force hits. On unwidened boxes this failed for every builder.
@@ -203,7 +203,7 @@ TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
         const int ax = static_cast<int>(t % 3), off = (ax + 1 + (t / 3) % 2) % 3;
         set(target, off, get(target, off) - std::fabs(get(b, ax) - get(a, ax)) * u01(rng) * 0x1p-21f);
         // Mostly from close by, where ray_box's relative slack on the exit distance is
-        // smallest; some from up to 8x the scene's magnitude away.
+        // smallest; a quarter from up to 4x the scene's magnitude away.
         const Vec3 o =
             i % 4 == 0 ? v3(800.0f) : target + normalize_rn(v3(1.0f)) * std::pow(10.0f, 3.0f * u01(rng) - 2.0f);
         rays[i] = Ray{o, 0.0f, normalize_rn(target - o), std::numeric_limits<float>::infinity()};
