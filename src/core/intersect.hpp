@@ -112,9 +112,11 @@ GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, V
     const double nx = dsub_rn(dmul_rn(e1y, e2z), dmul_rn(e1z, e2y));
     const double ny = dsub_rn(dmul_rn(e1z, e2x), dmul_rn(e1x, e2z));
     const double nz = dsub_rn(dmul_rn(e1x, e2y), dmul_rn(e1y, e2x));
-    const double num = dadd_rn(dadd_rn(dmul_rn(nx, dsub_rn(v0.x, r.org.x)), dmul_rn(ny, dsub_rn(v0.y, r.org.y))),
-                               dmul_rn(nz, dsub_rn(v0.z, r.org.z)));
-    const double den = dadd_rn(dadd_rn(dmul_rn(nx, r.dir.x), dmul_rn(ny, r.dir.y)), dmul_rn(nz, r.dir.z));
+    const double num = dadd_rn(dadd_rn(dmul_rn(nx, dsub_rn(v0.x, to_double_here(r.org.x))),
+                                       dmul_rn(ny, dsub_rn(v0.y, to_double_here(r.org.y)))),
+                               dmul_rn(nz, dsub_rn(v0.z, to_double_here(r.org.z))));
+    const double den = dadd_rn(dadd_rn(dmul_rn(nx, to_double_here(r.dir.x)), dmul_rn(ny, to_double_here(r.dir.y))),
+                               dmul_rn(nz, to_double_here(r.dir.z)));
     if (den == 0.0) return false;  // the exact ray runs in the plane
     // Rounding both to float first costs an ulp but no double division; outside float's
     // normal range the division stays in double.

@@ -76,6 +76,19 @@ GROVE_HD double ddiv_rn(double a, double b) {
 #endif
 }
 
+// A float widened to double where it is used. On the device the conversion is opaque to the
+// optimizer: otherwise it hoists the ray's converted direction out of the traversal loop and
+// holds six more registers for the whole traversal to save three conversions per triangle hit.
+GROVE_HD double to_double_here(float x) {
+#if GROVE_ON_DEVICE
+    double r;
+    asm volatile("cvt.f64.f32 %0, %1;" : "=d"(r) : "f"(x));
+    return r;
+#else
+    return x;
+#endif
+}
+
 // fminf/fmaxf on the device (one instruction); on the host a compare, which compiles to
 // minss/maxss where libm's fminf would be a call.
 GROVE_HD float min_f(float a, float b) {
