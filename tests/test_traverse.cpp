@@ -161,6 +161,60 @@ TEST(Traverse, HitsStayInTheirTrianglesBoxes) {
     EXPECT_GT(hits, 100000);
 }
 
+// A box is never culled while it holds a triangle hit at t <= tmax: for hits on slivers near
+// their edges, from origins next to the triangle out to 8x the scene's magnitude (AO rays to
+// distant cameras), some nearly parallel to an axis plane, both slab forms (the subtraction
+// and Aila & Laine's FMA) keep the triangle's widened box at tmax = t. This is what lets
+// kernels with different box tests or trees agree hit for hit. On the exact (unwidened) boxes
+// the FMA form culls 18% of these hits from origins next to the triangle.
+TEST(Traverse, BoxTestsKeepEveryHit) {
+    const float scale = 100.0f;  // the scene's magnitude: vertices in [-100, 100]^3
+    auto set = [](Vec3& v, int axis, float x) { (axis == 0 ? v.x : (axis == 1 ? v.y : v.z)) = x; };
+    for (const float k : {0.01f, 1.0f, 4.0f, 8.0f}) {
+        std::mt19937 rng(11);
+        std::uniform_real_distribution<float> u01(0.0f, 1.0f);
+        int64_t hits = 0, culled_sub = 0, culled_fma = 0;
+        for (int it = 0; it < 100000; ++it) {
+            const Vec3 p{(u01(rng) * 2 - 1) * scale, (u01(rng) * 2 - 1) * scale, (u01(rng) * 2 - 1) * scale};
+            Vec3 a = p, b = p, c = p;
+            const float len = scale * u01(rng) + 0.01f, h = len * std::pow(10.0f, -5.0f * u01(rng));
+            if (it % 2) {  // axis-aligned slivers, long edge on a face of the box
+                const int ax = it % 3, off = (ax + 1 + (it / 3) % 2) % 3;
+                set(b, ax, get(p, ax) + len);
+                set(c, ax, get(p, ax) + len * u01(rng));
+                set(c, off, get(p, off) + h);
+            } else {
+                const Vec3 e{u01(rng) * 2 - 1, u01(rng) * 2 - 1, u01(rng) * 2 - 1};
+                const Vec3 side{u01(rng) * 2 - 1, u01(rng) * 2 - 1, u01(rng) * 2 - 1};
+                b = p + e * len;
+                c = p + e * (len * u01(rng)) + side * h;
+            }
+            // Half the targets within 1e-7..1 of an edge, in barycentric terms.
+            float s = u01(rng), q = u01(rng) * (1.0f - s);
+            if (it % 4 < 2) {
+                const float g = std::pow(10.0f, -7.0f * u01(rng));
+                if (it % 8 < 4) q = g * (1.0f - s); else s = 1.0f - q - g;
+            }
+            const Vec3 target = a + (b - a) * s + (c - a) * q;
+            Vec3 dir{u01(rng) * 2 - 1, u01(rng) * 2 - 1, u01(rng) * 2 - 1};
+            if (it % 3 == 0) set(dir, (it / 3) % 3, std::pow(10.0f, -1.0f - 6.0f * u01(rng)) * (u01(rng) < 0.5f ? -1 : 1));
+            const Vec3 o = target - normalize_rn(dir) * (k * scale * (0.5f + u01(rng)));
+            const Ray r{o, 0.0f, normalize_rn(target - o), std::numeric_limits<float>::infinity()};
+            float t, uu, vv;
+            if (!ray_triangle(r, make_ray_tri_pre(r), a, b, c, r.tmin, r.tmax, t, uu, vv)) continue;
+            ++hits;
+            const Aabb box = widen_for_traversal(merge(merge(merge(empty_box(), a), b), c), scale);
+            const RayBoxPre bp = make_ray_box_pre(r);
+            float te;
+            culled_sub += !ray_box_sub(bp, box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z, r.tmin, t, te);
+            culled_fma += !ray_box_fma(bp, box.lo.x, box.hi.x, box.lo.y, box.hi.y, box.lo.z, box.hi.z, r.tmin, t, te);
+        }
+        EXPECT_GT(hits, 80000) << "origins at " << k << "x";
+        EXPECT_EQ(culled_sub, 0) << "origins at " << k << "x the scene's magnitude, subtraction form";
+        EXPECT_EQ(culled_fma, 0) << "origins at " << k << "x the scene's magnitude, FMA form";
+    }
+}
+
 // Rays grazing the long edges of slivers, from close by and from up to 4x the scene's magnitude away:
 // the float triangle test accepts points a few ulps of |v - o| outside the exact triangle, so
 // every tree must store boxes that contain them (widen_for_traversal), or a tight box culls a

@@ -11,6 +11,7 @@ namespace grove {
 struct RayBoxPre {
     Vec3 inv_dir;
     Vec3 org;
+    Vec3 org_inv;  // org * inv_dir, for ray_box_fma
 };
 
 GROVE_HD float safe_inv(float d) {
@@ -23,6 +24,7 @@ GROVE_HD RayBoxPre make_ray_box_pre(const Ray& r) {
     RayBoxPre p;
     p.inv_dir = {safe_inv(r.dir.x), safe_inv(r.dir.y), safe_inv(r.dir.z)};
     p.org = r.org;
+    p.org_inv = {mul_rn(r.org.x, p.inv_dir.x), mul_rn(r.org.y, p.inv_dir.y), mul_rn(r.org.z, p.inv_dir.z)};
     return p;
 }
 
@@ -33,18 +35,46 @@ GROVE_HD RayBoxPre make_ray_box_pre(const Ray& r) {
 // kernels would disagree).
 constexpr float box_far_scale = 1.00000095367431640625f;
 
-// Returns the entry distance and whether [tmin, tmax] overlaps the slab interval. The
-// (lo - org) * inv form has a small relative error only; Aila's lo * inv - org * inv (one
-// FMA) cancels badly for far origins and could cull a box the ray touches.
-GROVE_HD bool ray_box(const RayBoxPre& p, float lox, float hix, float loy, float hiy, float loz,
-                      float hiz, float tmin, float tmax, float& t_entry) {
-    const float x0 = (lox - p.org.x) * p.inv_dir.x, x1 = (hix - p.org.x) * p.inv_dir.x;
-    const float y0 = (loy - p.org.y) * p.inv_dir.y, y1 = (hiy - p.org.y) * p.inv_dir.y;
-    const float z0 = (loz - p.org.z) * p.inv_dir.z, z1 = (hiz - p.org.z) * p.inv_dir.z;
+// The slab intervals' combination: the entry distance, and whether [tmin, tmax] overlaps.
+GROVE_HD bool ray_box_slabs(float x0, float x1, float y0, float y1, float z0, float z1, float tmin, float tmax,
+                            float& t_entry) {
     const float tn = max_f(max_f(min_f(x0, x1), min_f(y0, y1)), max_f(min_f(z0, z1), tmin));
     const float tf = min_f(min_f(max_f(x0, x1), max_f(y0, y1)), min_f(max_f(z0, z1), tmax));
     t_entry = tn;
     return tn <= tf * box_far_scale;
+}
+
+// The slab distances as (lo - org) * inv: an error of an ulp or two of |lo - org| in position.
+GROVE_HD bool ray_box_sub(const RayBoxPre& p, float lox, float hix, float loy, float hiy, float loz, float hiz,
+                          float tmin, float tmax, float& t_entry) {
+    return ray_box_slabs((lox - p.org.x) * p.inv_dir.x, (hix - p.org.x) * p.inv_dir.x, (loy - p.org.y) * p.inv_dir.y,
+                         (hiy - p.org.y) * p.inv_dir.y, (loz - p.org.z) * p.inv_dir.z, (hiz - p.org.z) * p.inv_dir.z,
+                         tmin, tmax, t_entry);
+}
+
+// Aila & Laine's form, lo * inv - org * inv in one FMA per plane: half the instructions, but
+// the rounded org * inv moves each plane by up to an ulp of |org| in position (plus an ulp of
+// |lo - org|), which cancels for boxes far from the origin's magnitude. The leaf boxes'
+// widening (widen_for_traversal) must cover that too: Traverse.BoxTestsKeepEveryHit checks
+// both forms.
+GROVE_HD bool ray_box_fma(const RayBoxPre& p, float lox, float hix, float loy, float hiy, float loz, float hiz,
+                          float tmin, float tmax, float& t_entry) {
+    return ray_box_slabs(fmaf(lox, p.inv_dir.x, -p.org_inv.x), fmaf(hix, p.inv_dir.x, -p.org_inv.x),
+                         fmaf(loy, p.inv_dir.y, -p.org_inv.y), fmaf(hiy, p.inv_dir.y, -p.org_inv.y),
+                         fmaf(loz, p.inv_dir.z, -p.org_inv.z), fmaf(hiz, p.inv_dir.z, -p.org_inv.z), tmin, tmax,
+                         t_entry);
+}
+
+// The traversal's box test. The device takes the FMA form when built with GROVE_BOX_FMA=1;
+// the host keeps the subtraction (it has no FMA without -mfma). Either is conservative on the
+// trees grove builds, so backends that differ here still agree hit for hit.
+GROVE_HD bool ray_box(const RayBoxPre& p, float lox, float hix, float loy, float hiy, float loz,
+                      float hiz, float tmin, float tmax, float& t_entry) {
+#if GROVE_BOX_FMA && GROVE_ON_DEVICE
+    return ray_box_fma(p, lox, hix, loy, hiy, loz, hiz, tmin, tmax, t_entry);
+#else
+    return ray_box_sub(p, lox, hix, loy, hiy, loz, hiz, tmin, tmax, t_entry);
+#endif
 }
 
 GROVE_HD bool ray_box(const RayBoxPre& p, const Aabb& b, float tmin, float tmax, float& t_entry) {
