@@ -92,6 +92,15 @@ __device__ __forceinline__ void inner_step(int32_t& node, int32_t* stack, int& s
     const BvhNode n = ln(node);
     float t0, t1;
     const int mask = test_children(n, s.bpre, s.ray.tmin, s.hit.t, t0, t1);
+#if GROVE_BRANCHLESS_STEP
+    // Without a branch on the mask, the child links load with the boxes (ptxas would sink
+    // their load into the branch, an L1 round trip more in each step's dependency chain).
+    const bool near1 = mask == 2 || (mask == 3 && t1 < t0);  // ties: child 0 first, as trace_stack
+    const int32_t popped = stack[sp];
+    if (mask == 3) stack[++sp] = near1 ? n.child[0] : n.child[1];
+    sp -= mask == 0;
+    node = mask == 0 ? popped : (near1 ? n.child[1] : n.child[0]);
+#else
     if (mask == 0) {
         node = stack[sp--];
         return;
@@ -99,6 +108,7 @@ __device__ __forceinline__ void inner_step(int32_t& node, int32_t* stack, int& s
     const bool near1 = mask == 2 || (mask == 3 && t1 < t0);  // ties: child 0 first, as trace_stack
     node = near1 ? n.child[1] : n.child[0];
     if (mask == 3) stack[++sp] = near1 ? n.child[0] : n.child[1];
+#endif
 }
 
 // One outer iteration of the speculative while-while body for the whole warp (all 32 lanes
