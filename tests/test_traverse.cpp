@@ -161,6 +161,49 @@ TEST(Traverse, HitsStayInTheirTrianglesBoxes) {
     EXPECT_GT(hits, 100000);
 }
 
+// The device's shear rows (GROVE_TRI_ROWS) give the permuted form's answers: the same hits and
+// misses, t and barycentrics (equal as floats; a zero may differ in sign), on random
+// triangles, slivers, triangles with vertices on the ray's axis planes (exact zeros in the
+// edge functions), shared edges hit through their vertices, and rays along the axes.
+TEST(Traverse, ShearRowsEqualThePermutation) {
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<float> u01(0.0f, 1.0f);
+    auto pick = [&](float s) { return std::round(u01(rng) * 8.0f) * s; };  // on a coarse grid: exact zeros
+    int64_t hits = 0, zeros = 0;
+    for (int it = 0; it < 400000; ++it) {
+        const bool grid = it % 2 == 0;
+        auto vtx = [&]() {
+            return grid ? Vec3{pick(0.25f) - 1, pick(0.25f) - 1, pick(0.25f) - 1}
+                        : Vec3{u01(rng) * 4 - 2, u01(rng) * 4 - 2, u01(rng) * 4 - 2};
+        };
+        const Vec3 a = vtx(), b = vtx(), c = it % 5 == 0 ? a + (b - a) * u01(rng) : vtx();  // some degenerate
+        Vec3 o = grid ? Vec3{pick(0.5f) - 2, pick(0.5f) - 2, pick(0.5f) - 2} : vtx() * 3.0f;
+        Vec3 d;
+        switch (it % 7) {
+            case 0: d = Vec3{0, 0, 1}; break;                        // along an axis
+            case 1: d = Vec3{0, -1, 0}; break;
+            case 2: d = normalize_rn(a - o); break;                   // through a vertex
+            case 3: d = normalize_rn((a + b) * 0.5f - o); break;      // through an edge's midpoint
+            default: d = normalize_rn(a + (b - a) * u01(rng) + (c - a) * (0.5f * u01(rng)) - o);
+        }
+        if (!(d.x == d.x) || (d.x == 0 && d.y == 0 && d.z == 0)) continue;
+        const Ray r{o, 0.0f, d, std::numeric_limits<float>::infinity()};
+        const RayTriPre p = make_ray_tri_pre(r);
+        float t0 = -1, u0 = -1, v0 = -1, t1 = -1, u1 = -1, v1 = -1;
+        const bool h0 = ray_triangle_form<false>(r, p, a, b, c, r.tmin, r.tmax, t0, u0, v0);
+        const bool h1 = ray_triangle_form<true>(r, p, a, b, c, r.tmin, r.tmax, t1, u1, v1);
+        ASSERT_EQ(h0, h1) << "iteration " << it;
+        if (!h0) continue;
+        ++hits;
+        zeros += u0 == 0.0f || v0 == 0.0f;
+        ASSERT_EQ(t0, t1) << "iteration " << it;
+        ASSERT_EQ(u0, u1) << "iteration " << it;
+        ASSERT_EQ(v0, v1) << "iteration " << it;
+    }
+    EXPECT_GT(hits, 50000);
+    EXPECT_GT(zeros, 100) << "too few hits on edges for the zero cases to count";
+}
+
 // A box is never culled while it holds a triangle hit at t <= tmax: for hits on slivers near
 // their edges, from origins next to the triangle out to 8x the scene's magnitude (AO rays to
 // distant cameras), some nearly parallel to an axis plane, both slab forms (the subtraction

@@ -86,6 +86,10 @@ GROVE_HD bool ray_box(const RayBoxPre& p, const Aabb& b, float tmin, float tmax,
 struct RayTriPre {
     int kx, ky, kz;
     float sx, sy;
+    // The same shear as two rows over (x, y, z): row_x = e_kx - sx e_kz, row_y = e_ky - sy e_kz.
+    // Their dot products with v - o equal the permuted form's values (one term is exactly
+    // zero, one exactly the coordinate), without selecting coordinates by axis per triangle.
+    Vec3 row_x, row_y;
 };
 
 GROVE_HD RayTriPre make_ray_tri_pre(const Ray& r) {
@@ -102,23 +106,48 @@ GROVE_HD RayTriPre make_ray_tri_pre(const Ray& r) {
     const float dz = get(r.dir, p.kz);
     p.sx = get(r.dir, p.kx) / dz;
     p.sy = get(r.dir, p.ky) / dz;
+    float rx[3] = {0.0f, 0.0f, 0.0f}, ry[3] = {0.0f, 0.0f, 0.0f};
+    rx[p.kx] = 1.0f;
+    rx[p.kz] = -p.sx;
+    ry[p.ky] = 1.0f;
+    ry[p.kz] = -p.sy;
+    p.row_x = {rx[0], rx[1], rx[2]};
+    p.row_y = {ry[0], ry[1], ry[2]};
     return p;
+}
+
+// A sheared coordinate: dot(row, v), each product and sum rounded. With one term exactly zero and
+// one exactly v's own coordinate this is sub_rn(v_k, mul_rn(s, v_kz)), up to the sign of a zero.
+GROVE_HD float shear_rn(Vec3 row, Vec3 v) {
+    return add_rn(add_rn(mul_rn(row.x, v.x), mul_rn(row.y, v.y)), mul_rn(row.z, v.z));
 }
 
 // Watertight ray/triangle test. On a hit with t in [tmin, tmax] writes t and the barycentrics of
 // v1 (u) and v2 (v). Degenerate triangles (det == 0) are never hit. Both faces count.
-GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, Vec3 v2, float tmin,
-                           float tmax, float& t_out, float& u_out, float& v_out) {
+// Rows: the sheared coordinates as shear_rn's dot products (what the device runs with
+// GROVE_TRI_ROWS=1: on sm_90 about 19 instructions fewer per triangle than selecting the
+// permuted coordinates) rather than by axis index; the results are the same but for the sign
+// of a zero barycentric (Traverse.ShearRowsEqualThePermutation).
+template <bool Rows>
+GROVE_HD bool ray_triangle_form(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, Vec3 v2, float tmin,
+                                float tmax, float& t_out, float& u_out, float& v_out) {
     // Watertightness needs every backend to evaluate the shear and the edge functions the
     // same way: a fused multiply-add on one side of a shared edge and not on the other would
     // let a ray slip between two triangles. So these use explicitly rounded operations.
     const Vec3 a = sub_rn(v0, r.org), b = sub_rn(v1, r.org), c = sub_rn(v2, r.org);
-    const float ax = sub_rn(get(a, p.kx), mul_rn(p.sx, get(a, p.kz)));
-    const float ay = sub_rn(get(a, p.ky), mul_rn(p.sy, get(a, p.kz)));
-    const float bx = sub_rn(get(b, p.kx), mul_rn(p.sx, get(b, p.kz)));
-    const float by = sub_rn(get(b, p.ky), mul_rn(p.sy, get(b, p.kz)));
-    const float cx = sub_rn(get(c, p.kx), mul_rn(p.sx, get(c, p.kz)));
-    const float cy = sub_rn(get(c, p.ky), mul_rn(p.sy, get(c, p.kz)));
+    float ax, ay, bx, by, cx, cy;
+    if (Rows) {
+        ax = shear_rn(p.row_x, a), ay = shear_rn(p.row_y, a);
+        bx = shear_rn(p.row_x, b), by = shear_rn(p.row_y, b);
+        cx = shear_rn(p.row_x, c), cy = shear_rn(p.row_y, c);
+    } else {
+        ax = sub_rn(get(a, p.kx), mul_rn(p.sx, get(a, p.kz)));
+        ay = sub_rn(get(a, p.ky), mul_rn(p.sy, get(a, p.kz)));
+        bx = sub_rn(get(b, p.kx), mul_rn(p.sx, get(b, p.kz)));
+        by = sub_rn(get(b, p.ky), mul_rn(p.sy, get(b, p.kz)));
+        cx = sub_rn(get(c, p.kx), mul_rn(p.sx, get(c, p.kz)));
+        cy = sub_rn(get(c, p.ky), mul_rn(p.sy, get(c, p.kz)));
+    }
     float U = sub_rn(mul_rn(cx, by), mul_rn(cy, bx));
     float V = sub_rn(mul_rn(ax, cy), mul_rn(ay, cx));
     float W = sub_rn(mul_rn(bx, ay), mul_rn(by, ax));
@@ -162,6 +191,15 @@ GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, V
     u_out = mul_rn(V, inv_det);
     v_out = mul_rn(W, inv_det);
     return true;
+}
+
+GROVE_HD bool ray_triangle(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 v1, Vec3 v2, float tmin, float tmax,
+                           float& t_out, float& u_out, float& v_out) {
+#if GROVE_TRI_ROWS && GROVE_ON_DEVICE
+    return ray_triangle_form<true>(r, p, v0, v1, v2, tmin, tmax, t_out, u_out, v_out);
+#else
+    return ray_triangle_form<false>(r, p, v0, v1, v2, tmin, tmax, t_out, u_out, v_out);
+#endif
 }
 
 }  // namespace grove
