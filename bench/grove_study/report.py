@@ -100,10 +100,12 @@ class Data:
         self.traces: list[dict] = []
         for path, doc in docs:
             dev = stats.device_name(doc)
+            date = str(doc.get("meta", {}).get("date") or "")
+            backend = str(doc.get("meta", {}).get("backend") or "")
             for r in doc.get("build", []):
-                self.builds.append(dict(r, _device=dev, _source=path))
+                self.builds.append(dict(r, _device=dev, _source=path, _date=date, _backend=backend))
             for r in doc.get("trace", []):
-                r = dict(r, _device=dev, _source=path)
+                r = dict(r, _device=dev, _source=path, _date=date, _backend=backend)
                 # Sorted batches are another experiment: they get a mode of their own ("same+sorted"),
                 # so figures, tables and peer comparisons (peers traced unsorted rays) keep them apart.
                 if "peer" not in r and r.get("ray_order", "unsorted") == "sorted":
@@ -477,6 +479,12 @@ def best_grove_trace(data: Data, scene: str, ray_type: str, mode: str | None) ->
              and not r["mode"].endswith("+sorted")]
     same_mode = [r for r in cands if r["mode"] == mode]
     cands = same_mode or cands
+    # On the GPU where grove has GPU figures (the peers are GPU ones), and from the newest run
+    # that has the cell: older files may hold faster figures of code since changed (the exact
+    # hit distance cost 6-10%), which would flatter grove.
+    cands = [r for r in cands if r["_backend"] == "cuda"] or cands
+    newest = max((r["_date"] for r in cands), default="")
+    cands = [r for r in cands if r["_date"] == newest]
     return max(cands, key=lambda r: r["mrays_per_s"]["median"]) if cands else None
 
 
@@ -539,8 +547,8 @@ def fig_peers(data: Data, out: Path, figures: list) -> None:
     fig.tight_layout()
     save(fig, out, "peers.png",
          "grove next to the peer records of the inputs, on the scenes both measured (the peers' own protocol; see "
-         "the peers table): traversal Mrays/s of grove's fastest kernel, in the peer's mode where it names one, "
-         "and grove's fastest build.", figures)
+         "the peers table): traversal Mrays/s of grove's fastest kernel in the newest results file that has the "
+         "scene and ray type, in the peer's mode where it names one, and grove's fastest build of any file.", figures)
 
 
 # ---- tables --------------------------------------------------------------------------------
