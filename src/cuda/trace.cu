@@ -1,7 +1,9 @@
 // Kernel selection by name, texture objects for the T/TE variants, and the launch wrapper.
+#include <algorithm>
 #include <map>
 #include <mutex>
 #include <tuple>
+#include <string>
 #include <utility>
 
 #include "grove/error.hpp"
@@ -12,11 +14,16 @@ namespace grove::cuda {
 const KernelList& kernel_registry() {
     static const KernelList r = [] {
         KernelList k;
-        register_core_kernels(k);  // first: core_stack stays the default
+        register_core_kernels(k);
         register_aila_kernels(k);
         register_hapala_kernels(k);
         register_ylitie_kernels(k);
         register_afra_kernels(k);
+        // The first is the default: Aila & Laine's dynamic fetch, the fastest kernel on every AO
+        // and diffuse cell of the seed study's ten scenes and within 9% of the fastest binary
+        // kernel on primary rays; 1.13-2.08x core_stack, the default before (H100, 2026-12-14).
+        std::stable_partition(k.begin(), k.end(),
+                              [](const KernelEntry& e) { return std::string(e.name) == "aila_dynamic_fetch"; });
         return k;
     }();
     return r;
