@@ -87,6 +87,15 @@ TEST(CudaTrace, KernelsAreRegistered) {
     EXPECT_THROW(cuda::trace({}, nullptr, nullptr, 1, false, "no_such_kernel"), Error);
 }
 
+// The registry is host data: its default (the first name, and what "" picks) is the kernel the
+// seed study measured fastest on AO and diffuse rays everywhere. No GPU needed.
+TEST(CudaTrace, DefaultKernelIsDynamicFetch) {
+    ASSERT_FALSE(cuda::kernel_names().empty());
+    EXPECT_EQ(cuda::kernel_names().front(), "aila_dynamic_fetch");
+    EXPECT_STREQ(cuda::default_kernel_name(), "aila_dynamic_fetch");
+    EXPECT_EQ(kernel_names(Device::cuda).front(), "aila_dynamic_fetch");
+}
+
 // The 8-wide kernels need the attached tree, and a rebuild drops it (it described the old tree).
 TEST(CudaTrace, CwbvhNeedsTheAttachedTree) {
     REQUIRE_GPU();
