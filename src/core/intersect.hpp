@@ -54,9 +54,8 @@ GROVE_HD bool ray_box_sub(const RayBoxPre& p, float lox, float hix, float loy, f
 
 // Aila & Laine's form, lo * inv - org * inv in one FMA per plane: half the instructions, but
 // the rounded org * inv moves each plane by up to an ulp of |org| in position (plus an ulp of
-// |lo - org|), which cancels for boxes far from the origin's magnitude. The leaf boxes'
-// widening (widen_for_traversal) must cover that too: Traverse.BoxTestsKeepEveryHit checks
-// both forms.
+// |lo - org|), a large error for boxes near an origin far from (0, 0, 0). The leaf boxes'
+// widening (widen_for_traversal) covers it: Traverse.BoxTestsKeepEveryHit checks both forms.
 GROVE_HD bool ray_box_fma(const RayBoxPre& p, float lox, float hix, float loy, float hiy, float loz, float hiz,
                           float tmin, float tmax, float& t_entry) {
     return ray_box_slabs(fmaf(lox, p.inv_dir.x, -p.org_inv.x), fmaf(hix, p.inv_dir.x, -p.org_inv.x),
