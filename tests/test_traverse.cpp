@@ -17,6 +17,9 @@ using namespace grove;
 
 namespace {
 
+// Sets one coordinate of v (get's counterpart).
+void set(Vec3& v, int axis, float x) { (axis == 0 ? v.x : (axis == 1 ? v.y : v.z)) = x; }
+
 void check_against_brute_force(const Mesh& m, const BuildConfig& cfg, int64_t nrays, uint32_t seed) {
     const HostBvh bvh = build_bvh_cpu(m.view(), cfg);
     const std::vector<Ray> rays = test::random_rays(m, nrays, seed);
@@ -212,7 +215,6 @@ TEST(Traverse, ShearRowsEqualThePermutation) {
 // the FMA form culls 18% of these hits from origins next to the triangle.
 TEST(Traverse, BoxTestsKeepEveryHit) {
     const float scale = 100.0f;  // the scene's magnitude: vertices in [-100, 100]^3
-    auto set = [](Vec3& v, int axis, float x) { (axis == 0 ? v.x : (axis == 1 ? v.y : v.z)) = x; };
     for (const float k : {0.01f, 1.0f, 4.0f, 8.0f}) {
         std::mt19937 rng(11);
         std::uniform_real_distribution<float> u01(0.0f, 1.0f);
@@ -265,7 +267,6 @@ TEST(Traverse, BoxTestsKeepEveryHit) {
 TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
     std::mt19937 rng(5);
     std::uniform_real_distribution<float> u01(0.0f, 1.0f);
-    auto set = [](Vec3& v, int axis, float x) { (axis == 0 ? v.x : (axis == 1 ? v.y : v.z)) = x; };
     auto v3 = [&](float s) { return Vec3{(u01(rng) * 2 - 1) * s, (u01(rng) * 2 - 1) * s, (u01(rng) * 2 - 1) * s}; };
     Mesh m;
     m.name = "slivers";

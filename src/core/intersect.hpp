@@ -135,7 +135,7 @@ GROVE_HD bool ray_triangle_form(const Ray& r, const RayTriPre& p, Vec3 v0, Vec3 
     // let a ray slip between two triangles. So these use explicitly rounded operations.
     const Vec3 a = sub_rn(v0, r.org), b = sub_rn(v1, r.org), c = sub_rn(v2, r.org);
     float ax, ay, bx, by, cx, cy;
-    if (Rows) {
+    if constexpr (Rows) {
         ax = shear_rn(p.row_x, a), ay = shear_rn(p.row_y, a);
         bx = shear_rn(p.row_x, b), by = shear_rn(p.row_y, b);
         cx = shear_rn(p.row_x, c), cy = shear_rn(p.row_y, c);
