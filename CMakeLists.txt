@@ -103,16 +103,17 @@ if(GROVE_HAVE_CUDA)
   target_compile_options(grove PRIVATE
     $<$<COMPILE_LANGUAGE:CUDA>:--expt-relaxed-constexpr --extended-lambda -lineinfo -Xcompiler=-ffp-contract=off>)
   set_target_properties(grove PROPERTIES CUDA_SEPARABLE_COMPILATION OFF)
-  # The trace kernels once more with the device forms still being measured switched on
-  # (intersect.hpp, trace_aila.cu, warp_launch.cuh), compiled but not linked: a variant that
-  # does not build fails here and not on the device (scripts/gpu-check variants).
+  # The trace kernels once more with the other device forms (intersect.hpp, trace_aila.cu,
+  # warp_launch.cuh: the host's box and triangle forms, the branching step, a register cap),
+  # compiled but not linked: a variant that does not build fails here and not on the device
+  # (scripts/gpu-check variants).
   option(GROVE_CUDA_VARIANTS "Also compile the trace kernels' device variants (not linked)" ON)
   if(GROVE_CUDA_VARIANTS)
     add_library(grove_trace_variants OBJECT src/cuda/trace_aila.cu src/cuda/trace_afra.cu src/cuda/trace_hapala.cu
       src/cuda/trace_ylitie.cu)
     target_link_libraries(grove_trace_variants PRIVATE grove_core CUDA::cudart fmt::fmt)
-    target_compile_definitions(grove_trace_variants PRIVATE GROVE_WITH_CUDA=1 GROVE_BOX_FMA=1 GROVE_TRI_ROWS=1
-      GROVE_BRANCHLESS_STEP=1 GROVE_TRACE_MIN_BLOCKS=9)
+    target_compile_definitions(grove_trace_variants PRIVATE GROVE_WITH_CUDA=1 GROVE_BOX_FMA=0 GROVE_TRI_ROWS=0
+      GROVE_BRANCHLESS_STEP=0 GROVE_TRACE_MIN_BLOCKS=9)
     target_compile_options(grove_trace_variants PRIVATE
       --expt-relaxed-constexpr --extended-lambda -Xcompiler=-ffp-contract=off)
   endif()

@@ -104,6 +104,30 @@ TEST(Build, SahIsBetterThanLbvh) {
     EXPECT_LT(ss.bvh.sah_cost, sl.bvh.sah_cost);
 }
 
+// The box tests (the GPU's one-FMA slab form most) rely on the leaf boxes' traversal slack:
+// validate_bvh refuses a tree whose leaf box is the triangle's exact box.
+TEST(Build, ValidatorRefusesExactLeafBoxes) {
+    const Mesh m = tiny_mesh(8);
+    BuildConfig one;
+    one.max_leaf_size = 1;
+    HostBvh b = build_bvh_cpu(m.view(), one);
+    ASSERT_NO_THROW(validate_bvh(b.view(), m.view()));
+    for (BvhNode& n : b.nodes)
+        for (int k = 0; k < 2; ++k)
+            if (is_leaf_ref(n.child[k]) && leaf_count(n.child[k]) == 1) {
+                const PackedTri& t = b.tris[leaf_first(n.child[k])];
+                set_child_box(n, k, merge(merge(Aabb{t.v0, t.v0}, t.v1), t.v2));
+                try {
+                    validate_bvh(b.view(), m.view());
+                    FAIL() << "exact leaf box accepted";
+                } catch (const Error& e) {
+                    EXPECT_NE(std::string(e.what()).find("not widened"), std::string::npos) << e.what();
+                }
+                return;
+            }
+    FAIL() << "no one-triangle leaf";
+}
+
 TEST(Build, BadInput) {
     Mesh empty;
     EXPECT_THROW(build_bvh_cpu(empty.view()), Error);

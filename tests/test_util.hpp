@@ -56,6 +56,14 @@ inline std::vector<Ray> random_rays(const Mesh& m, int64_t n, uint32_t seed) {
     return rays;
 }
 
+// The scene scale for widen_for_traversal, as the builders take it (here the whole mesh's box,
+// which contains the centroids): hand-made trees store widened boxes like built ones.
+inline float scene_scale_of(const Mesh& m) {
+    Aabb all = empty_box();
+    for (const Vec3& v : m.vertices) all = merge(all, v);
+    return box_magnitude(all);
+}
+
 // A caterpillar tree over m's triangles (at least two): node k holds triangle k's leaf and node
 // k + 1, so the depth is the triangle count, deeper than any builder makes. For the kernels'
 // depth limits; validate_bvh accepts it.
@@ -64,11 +72,12 @@ inline HostBvh caterpillar_bvh(const Mesh& m) {
     HostBvh b;
     b.tris.resize(n);
     std::vector<Aabb> box(n), suffix(n);
+    const float scale = scene_scale_of(m);
     for (int32_t i = 0; i < n; ++i) {
         Vec3 v0, v1, v2;
         load_triangle(m.view(), static_cast<uint32_t>(i), v0, v1, v2);
         b.tris[i] = {v0, i, v1, 0.0f, v2, 0.0f};
-        box[i] = merge(merge(Aabb{v0, v0}, v1), v2);
+        box[i] = widen_for_traversal(merge(merge(Aabb{v0, v0}, v1), v2), scale);
     }
     suffix[n - 1] = box[n - 1];
     for (int32_t i = n - 2; i >= 0; --i) suffix[i] = merge(box[i], suffix[i + 1]);
@@ -99,11 +108,12 @@ inline HostBvh comb_bvh(const Mesh& m) {
     HostBvh b;
     b.tris.resize(n);
     std::vector<Aabb> box(n);
+    const float scale = scene_scale_of(m);
     for (int32_t i = 0; i < n; ++i) {
         Vec3 v0, v1, v2;
         load_triangle(m.view(), static_cast<uint32_t>(i), v0, v1, v2);
         b.tris[i] = {v0, i, v1, 0.0f, v2, 0.0f};
-        box[i] = merge(merge(Aabb{v0, v0}, v1), v2);
+        box[i] = widen_for_traversal(merge(merge(Aabb{v0, v0}, v1), v2), scale);
     }
     std::vector<Aabb> twig(twigs), suffix(twigs);
     for (int32_t j = 0; j < twigs; ++j) twig[j] = merge(box[2 * j], box[2 * j + 1]);

@@ -155,7 +155,9 @@ struct HostCwbvh {
 };
 
 // Owning host BVH in the traversal layout, with its 8-wide collapse when attached. Whoever
-// changes nodes or tris clears `wide` (it describes the old tree).
+// changes nodes or tris clears `wide` (it describes the old tree). A tree made by hand must
+// store leaf boxes widened as the builders' (widen_for_traversal, src/core/math.hpp): the
+// kernels' box tests rely on that slack, and validate_bvh refuses exact boxes.
 struct HostBvh {
     std::vector<BvhNode> nodes;
     std::vector<PackedTri> tris;

@@ -4,6 +4,16 @@
 
 #include "src/core/math.hpp"
 
+// The device's forms of the box and triangle tests (below), on by default since they measured
+// 3-8% faster each on an H100 (docs/results/README.md, 2026-12-14); -DGROVE_BOX_FMA=0 and
+// -DGROVE_TRI_ROWS=0 build the forms the host runs.
+#ifndef GROVE_BOX_FMA
+#define GROVE_BOX_FMA 1
+#endif
+#ifndef GROVE_TRI_ROWS
+#define GROVE_TRI_ROWS 1
+#endif
+
 namespace grove {
 
 // Per-ray data for the box test. Zero direction components are replaced by a tiny value
@@ -64,7 +74,7 @@ GROVE_HD bool ray_box_fma(const RayBoxPre& p, float lox, float hix, float loy, f
                          t_entry);
 }
 
-// The traversal's box test. The device takes the FMA form when built with GROVE_BOX_FMA=1;
+// The traversal's box test. The device takes the FMA form unless built with GROVE_BOX_FMA=0;
 // the host keeps the subtraction (it has no FMA without -mfma). Either is conservative on the
 // trees grove builds, so backends that differ here still agree hit for hit.
 GROVE_HD bool ray_box(const RayBoxPre& p, float lox, float hix, float loy, float hiy, float loz,
@@ -124,7 +134,7 @@ GROVE_HD float shear_rn(Vec3 row, Vec3 v) {
 // Watertight ray/triangle test. On a hit with t in [tmin, tmax] writes t and the barycentrics of
 // v1 (u) and v2 (v). Degenerate triangles (det == 0) are never hit. Both faces count.
 // Rows: the sheared coordinates as shear_rn's dot products (what the device runs with
-// GROVE_TRI_ROWS=1: on sm_90 about 19 instructions fewer per triangle than selecting the
+// GROVE_TRI_ROWS, the default: on sm_90 about 19 instructions fewer per triangle than selecting the
 // permuted coordinates) rather than by axis index; the results are the same but for the sign
 // of a zero barycentric (Traverse.ShearRowsEqualThePermutation).
 template <bool Rows>

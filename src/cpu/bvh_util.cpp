@@ -143,6 +143,10 @@ void validate_bvh(const BvhView& b, const MeshView& m) {
                         fail("slot " + std::to_string(t) + ": vertices differ from the mesh");
                     if (!box_contains(cb, triangle_box(a, bb, c)))
                         fail(where + ": leaf box does not contain primitive " + std::to_string(pt.prim));
+                    // The least slack the box tests rely on (widen_for_traversal at scene scale 0).
+                    if (!box_contains(cb, widen_for_traversal(triangle_box(a, bb, c), 0.0f)))
+                        fail(where + ": leaf box is not widened around primitive " + std::to_string(pt.prim) +
+                             " (widen_for_traversal): exact boxes let the box test cull hits");
                 }
             } else {
                 if (r >= b.node_count) fail(where + ": child index out of range");

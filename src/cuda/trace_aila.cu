@@ -83,6 +83,12 @@ __device__ __forceinline__ void init_ray(RayState& s, const Ray& r) {
     s.hit = miss_hit(r);
 }
 
+// On by default (measured 1.5-6% faster on an H100 with the other two forms, 2026-12-14);
+// -DGROVE_BRANCHLESS_STEP=0 builds the branching step.
+#ifndef GROVE_BRANCHLESS_STEP
+#define GROVE_BRANCHLESS_STEP 1
+#endif
+
 // One inner-node step: test both children against [tmin, hit.t]; continue with the nearer
 // hit child and push the farther one when both are hit; pop when neither is.
 // The stack: stack[0] = kSentinel, sp indexes the top.
