@@ -102,10 +102,14 @@ class Data:
             dev = stats.device_name(doc)
             date = str(doc.get("meta", {}).get("date") or "")
             backend = str(doc.get("meta", {}).get("backend") or "")
+            # The code the file measured; "" when unknown or the tree was dirty.
+            meta = doc.get("meta", {})
+            commit = "" if meta.get("dirty", True) else str(meta.get("commit") or "")
+            tags = dict(_device=dev, _source=path, _date=date, _backend=backend, _commit=commit)
             for r in doc.get("build", []):
-                self.builds.append(dict(r, _device=dev, _source=path, _date=date, _backend=backend))
+                self.builds.append(dict(r, **tags))
             for r in doc.get("trace", []):
-                r = dict(r, _device=dev, _source=path, _date=date, _backend=backend)
+                r = dict(r, **tags)
                 # Sorted batches are another experiment: they get a mode of their own ("same+sorted"),
                 # so figures, tables and peer comparisons (peers traced unsorted rays) keep them apart.
                 if "peer" not in r and r.get("ray_order", "unsorted") == "sorted":
@@ -479,12 +483,18 @@ def best_grove_trace(data: Data, scene: str, ray_type: str, mode: str | None) ->
              and not r["mode"].endswith("+sorted")]
     same_mode = [r for r in cands if r["mode"] == mode]
     cands = same_mode or cands
-    # On the GPU where grove has GPU figures (the peers are GPU ones), and from the newest run
-    # that has the cell: older files may hold faster figures of code since changed (the exact
-    # hit distance cost 6-10%), which would flatter grove.
+    # On the GPU where grove has GPU figures (the peers are GPU ones), and from the code of the
+    # newest run that has the cell: older files may hold faster figures of code since changed
+    # (the exact hit distance cost 6-10%), which would flatter grove. Every file of that commit
+    # counts, as the newest alone may hold only some kernels.
     cands = [r for r in cands if r["_backend"] == "cuda"] or cands
-    newest = max((r["_date"] for r in cands), default="")
-    cands = [r for r in cands if r["_date"] == newest]
+    if not cands:
+        return None
+    latest = max(cands, key=lambda r: r["_date"])
+    if latest["_commit"]:
+        cands = [r for r in cands if r["_commit"] == latest["_commit"] and r["_device"] == latest["_device"]]
+    else:
+        cands = [r for r in cands if r["_date"] == latest["_date"]]
     return max(cands, key=lambda r: r["mrays_per_s"]["median"]) if cands else None
 
 
@@ -547,7 +557,7 @@ def fig_peers(data: Data, out: Path, figures: list) -> None:
     fig.tight_layout()
     save(fig, out, "peers.png",
          "grove next to the peer records of the inputs, on the scenes both measured (the peers' own protocol; see "
-         "the peers table): traversal Mrays/s of grove's fastest kernel in the newest results file that has the "
+         "the peers table): traversal Mrays/s of grove's fastest kernel in the newest commit's results files that have the "
          "scene and ray type, in the peer's mode where it names one, and grove's fastest build of any file.", figures)
 
 
