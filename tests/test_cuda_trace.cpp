@@ -121,6 +121,19 @@ TEST(CudaTrace, CwbvhNeedsTheAttachedTree) {
     validate_cwbvh(h.wide.view(), m.view());
     cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
     EXPECT_FALSE(d.has_cwbvh());
+    // Likewise the stackless_binder kernels' key table: the host's table of the same tree.
+    ASSERT_TRUE(cuda::kernel_needs_backtrack_keys("stackless_binder_ww"));
+    EXPECT_FALSE(cuda::kernel_needs_backtrack_keys("stackless_afra_ww"));
+    EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), 1, false, "stackless_binder_ww"), Error);
+    cuda::attach_backtrack_keys(d);
+    ASSERT_TRUE(d.has_backtrack_keys());
+    const HostBacktrackKeys hk = build_backtrack_keys(d.download().view());
+    ASSERT_EQ(d.key_slot_count, hk.slots.size());
+    EXPECT_EQ(d.key_shift, hk.shift);
+    EXPECT_EQ(0, std::memcmp(download<BkSlot>(d.key_slots, hk.slots.size()).data(), hk.slots.data(),
+                             sizeof(BkSlot) * hk.slots.size()));
+    cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+    EXPECT_FALSE(d.has_backtrack_keys());
 }
 
 TEST(CudaTrace, RandomScenesAgainstBruteForce) {
@@ -137,6 +150,7 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
             cuda::DeviceBvh d;
             cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
             cuda::attach_cwbvh(d);
+            cuda::attach_backtrack_keys(d);
             check_all_kernels(m, d.view(), rays, ref, spec + " lbvh");
             // And on the CPU's SAH tree.
             BuildConfig sah;
@@ -144,12 +158,14 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
             cuda::DeviceBvh ds;
             ds.upload(build_bvh_cpu(m.view(), sah));
             cuda::attach_cwbvh(ds);
+            cuda::attach_backtrack_keys(ds);
             check_all_kernels(m, ds.view(), rays, ref, spec + " sah");
         }
 }
 
 // Trees deeper than the stack kernels take (caterpillars): the stackless kernels trace them,
-// stackless_afra* with a one- or two-word bitstack and a refusal past 130 levels.
+// stackless_afra* with a one- or two-word bitstack and a refusal past 130 levels,
+// stackless_binder* up to 65 levels (64-bit path keys) and a refusal past.
 TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
     REQUIRE_GPU();
     for (int levels : {66, 67, 130, 131, -66, -67, -130}) {  // negative: a comb (flags in both words)
@@ -167,10 +183,17 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
         cuda::DeviceBuffer dr, dh;
         upload(dr, rays);
         dh.reserve(sizeof(Hit) * rays.size());
+        if (levels <= 65) cuda::attach_backtrack_keys(d);  // 64-bit path keys
         for (const char* k : {"stackless_np", "stackless_df", "stackless_afra", "stackless_afra_df",
-                              "stackless_afra_ww", "stackless_afra_ww_df"}) {
+                              "stackless_afra_ww", "stackless_afra_ww_df", "stackless_binder_ww",
+                              "stackless_binder_ww_df"}) {
             SCOPED_TRACE(std::string(k) + (comb ? ", comb" : ", caterpillar") + " of depth " + std::to_string(levels));
             const bool afra = std::string(k).rfind("stackless_afra", 0) == 0;
+            const bool binder = std::string(k).rfind("stackless_binder", 0) == 0;
+            if (binder && levels > 65) {
+                EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, false, k), Error);
+                continue;
+            }
             if (afra && levels > 130) {
                 EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, false, k), Error);
                 continue;
@@ -217,6 +240,7 @@ TEST(CudaTrace, ConcurrentStreams) {
         cuda::BuildWorkspace ws;
         cuda::build_lbvh(j->dm->view(), BuildConfig{}, ws, j->d);
         cuda::attach_cwbvh(j->d);
+        cuda::attach_backtrack_keys(j->d);
         upload(j->dr, j->rays);
         j->dh.reserve(sizeof(Hit) * j->rays.size());
         GROVE_CUDA_CHECK(cudaStreamCreateWithFlags(&j->s, cudaStreamNonBlocking));
@@ -318,6 +342,7 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
         cuda::DeviceBvh d;
         cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
         cuda::attach_cwbvh(d);
+        cuda::attach_backtrack_keys(d);
         for (size_t v = 0; v < s.views.size(); ++v) {
             const auto primary = generate_primary_rays(make_camera(s.views[v], w, h, s.near_t, s.far_t));
             std::vector<Hit> ph(primary.size());

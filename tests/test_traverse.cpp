@@ -9,6 +9,7 @@
 #include "grove/grove.hpp"
 #include "src/core/cwbvh.hpp"
 #include "src/core/stackless_afra.hpp"
+#include "src/core/stackless_binder.hpp"
 #include "src/core/traverse.hpp"
 #include "src/cpu/parallel.hpp"
 #include "tests/test_util.hpp"
@@ -26,7 +27,8 @@ void check_against_brute_force(const Mesh& m, const BuildConfig& cfg, int64_t nr
     std::vector<Hit> ref(nrays), ref_any(nrays);
     trace_brute_force(m.view(), rays.data(), ref.data(), nrays, false);
     for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
+                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
+                        CpuKernel::stackless_binder}) {
         SCOPED_TRACE(std::string(to_string(k)) + " on " + m.name + " " + to_string(cfg.builder));
         std::vector<Hit> got(nrays), any(nrays);
         trace_cpu(bvh.view(), rays.data(), got.data(), nrays, false, k);
@@ -72,7 +74,8 @@ TEST(Traverse, SingleTriangleAndDegenerates) {
         {{0.25f, 0.25f, -1}, 2, {0, 0, 1}, 5},         // starts past it
     };
     for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
+                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
+                        CpuKernel::stackless_binder}) {
         std::vector<Hit> h(rays.size());
         trace_cpu(bvh.view(), rays.data(), h.data(), static_cast<int64_t>(rays.size()), false, k);
         EXPECT_EQ(h[0].prim, 0);
@@ -332,7 +335,8 @@ TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
         cfg.builder = builder;
         const HostBvh bvh = build_bvh_cpu(m.view(), cfg);
         for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                            CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
+                            CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
+                        CpuKernel::stackless_binder}) {
             SCOPED_TRACE(std::string(to_string(k)) + " " + to_string(builder));
             std::vector<Hit> got(nr), any(nr);
             trace_cpu(bvh.view(), rays.data(), got.data(), nr, false, k);
@@ -368,7 +372,8 @@ TEST(Traverse, StandardSceneKernelsAgree) {
                 for (const HostBvh* b : {&b_l, &b_s})
                     for (CpuKernel k :
                          {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                          CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra}) {
+                          CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
+                        CpuKernel::stackless_binder}) {
                         SCOPED_TRACE(std::string(name) + " view " + std::to_string(v) + " " + to_string(type) + " " +
                                      to_string(k) + (b == &b_s ? " sah" : " lbvh"));
                         std::vector<Hit> got(n), any(n);
@@ -725,7 +730,8 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
         std::vector<Hit> ref(rays.size()), got(rays.size()), any(rays.size());
         const int64_t nr = static_cast<int64_t>(rays.size());
         trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
-        for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra}) {
+        for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder}) {
+            if (k == CpuKernel::stackless_binder && afra_edges_needed(levels) > binder_max_edges) continue;
             SCOPED_TRACE(std::string(to_string(k)) + ", " + shape + " of depth " + std::to_string(levels));
             trace_cpu(b.view(), rays.data(), got.data(), nr, false, k);
             EXPECT_TRUE(test::same_closest(m, rays, ref, got));
@@ -733,12 +739,12 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
             EXPECT_TRUE(test::same_occlusion(ref, any));
         }
     };
-    for (int n : {40, 66, 67, 100, 130}) {
+    for (int n : {40, 65, 66, 67, 100, 130}) {
         const Mesh m = generate_soup(n, 7 + n);
         check(m, test::caterpillar_bvh(m), n, 800, "caterpillar");
     }
     // Combs: both children inner at every level, so flags fill both words of the bitstack.
-    for (int levels : {40, 66, 67, 129, 130}) {
+    for (int levels : {40, 65, 66, 67, 129, 130}) {
         const Mesh m = generate_soup(2 * (levels - 1), 70 + levels);
         check(m, test::comb_bvh(m), levels, 1500, "comb");
     }
@@ -750,12 +756,87 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
     std::vector<Hit> hits(rays.size());
     EXPECT_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless_afra), Error);
     EXPECT_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stack), Error);
+    {  // 64-bit path keys: 65 levels at most
+        const Mesh m66 = generate_soup(66, 4);
+        const HostBvh b66 = test::caterpillar_bvh(m66);
+        EXPECT_THROW(build_backtrack_keys(b66.view()), Error);
+        EXPECT_THROW(trace_cpu(b66.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless_binder), Error);
+    }
     EXPECT_NO_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless));
     // A hand-made view that leaves the depth unset would size the stacks for nothing.
     BvhView unset = b.view();
     unset.depth = 0;
-    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stackless_afra})
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder})
         EXPECT_THROW(trace_cpu(unset, rays.data(), hits.data(), 10, false, k), Error);
+}
+
+// Binder & Keller's table: every inner node under its path key (the root 1, child slot s of key
+// k at 2k + s), at most half the slots used, and a leaf's key not found.
+TEST(Traverse, BacktrackKeysFindEveryNode) {
+    BuildConfig sah;
+    sah.builder = Builder::sah;
+    const Mesh soup = generate_soup(5000, 21), cat = generate_soup(65, 22), comb = generate_soup(128, 23);
+    for (const HostBvh& b : {build_bvh_cpu(soup.view()), build_bvh_cpu(soup.view(), sah), test::comb_bvh(comb),
+                             test::caterpillar_bvh(cat)}) {
+        const HostBacktrackKeys h = build_backtrack_keys(b.view());
+        const BacktrackKeys t = h.view();
+        ASSERT_GE(h.slots.size(), 2 * b.nodes.size());
+        ASSERT_EQ(h.slots.size() & (h.slots.size() - 1), 0u);
+        std::vector<std::pair<int32_t, uint64_t>> stack{{0, 1}};
+        size_t found = 0;
+        while (!stack.empty()) {
+            const auto [node, key] = stack.back();
+            stack.pop_back();
+            ASSERT_EQ(binder_find(t, key), node) << "key " << key;
+            ++found;
+            for (int s = 0; s < 2; ++s) {
+                if (!is_leaf_ref(b.nodes[node].child[s]))
+                    stack.push_back({b.nodes[node].child[s], 2 * key + s});
+                else if (!(key >> 63)) {
+                    EXPECT_EQ(binder_find(t, 2 * key + s), -1);  // a leaf's key: no node
+                }
+            }
+        }
+        EXPECT_EQ(found, b.nodes.size());
+    }
+    EXPECT_TRUE(build_backtrack_keys(BvhView{}).slots.empty());
+}
+
+// Every flag cache size gives the reference's hits: with no cache every backtrack goes
+// through the table.
+template <int Cached>
+void check_binder_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref) {
+    SCOPED_TRACE("binder cache " + std::to_string(Cached) + " on " + m.name + ", depth " + std::to_string(b.depth));
+    const HostBacktrackKeys keys = build_backtrack_keys(b.view());
+    const DirectNodeLoader ln{b.nodes.data()};
+    const DirectTriLoader lt{b.tris.data()};
+    std::vector<Hit> got(rays.size()), any(rays.size());
+    for (size_t i = 0; i < rays.size(); ++i) {
+        got[i] = trace_stackless_binder_ww<false, Cached>(keys.view(), ln, lt, rays[i]);
+        any[i] = trace_stackless_binder_ww<true, Cached>(keys.view(), ln, lt, rays[i]);
+    }
+    EXPECT_TRUE(test::same_closest(m, rays, ref, got));
+    EXPECT_TRUE(test::same_occlusion(ref, any));
+}
+
+TEST(Traverse, StacklessBinderCacheSizesAgree) {
+    BuildConfig sah;
+    sah.builder = Builder::sah;
+    const Mesh soup = generate_soup(3000, 11), hair = generate_from_spec("hairball:3000:12"),
+               cat = generate_soup(60, 13);
+    const std::vector<std::pair<const Mesh*, HostBvh>> cases = {{&soup, build_bvh_cpu(soup.view())},
+                                                                {&soup, build_bvh_cpu(soup.view(), sah)},
+                                                                {&hair, build_bvh_cpu(hair.view(), sah)},
+                                                                {&cat, test::caterpillar_bvh(cat)},
+                                                                {&cat, test::comb_bvh(cat)}};
+    for (const auto& [m, b] : cases) {
+        const std::vector<Ray> rays = test::random_rays(*m, 3000, 5);
+        std::vector<Hit> ref(rays.size());
+        trace_brute_force(m->view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
+        check_binder_cache<0>(*m, b, rays, ref);
+        check_binder_cache<1>(*m, b, rays, ref);
+        check_binder_cache<4>(*m, b, rays, ref);
+    }
 }
 
 // The bitstack's two words behave as one 128-bit integer.

@@ -117,6 +117,7 @@ public:
         BuildStats st;
         bvh_ = build_bvh_cpu(mesh_, cfg, &st);
         bvh4_.nodes.clear();
+        keys_.slots.clear();
         return {st.stages_ms, st.total_ms, st.bvh};
     }
     std::vector<std::string> kernels() const override { return kernel_names(Device::cpu); }
@@ -152,6 +153,7 @@ public:
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
         const CpuKernel k = parse_cpu_kernel(kernel);
         if (k == CpuKernel::stack_bvh4 && bvh4_.nodes.empty()) bvh4_ = collapse_bvh4(bvh_.view());  // untimed
+        if (k == CpuKernel::stackless_binder && keys_.slots.empty()) keys_ = build_backtrack_keys(bvh_.view());
         if ((k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) && bvh_.wide.nodes.empty()) {  // untimed
             const auto c0 = std::chrono::steady_clock::now();
             attach_cwbvh(bvh_);
@@ -160,8 +162,11 @@ public:
         const auto t0 = std::chrono::steady_clock::now();
         if (k == CpuKernel::stack_bvh4)
             trace_cpu_bvh4(bvh4_, bvh_.tris.data(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit);
-        else
-            trace_cpu(bvh_.view(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit, k);
+        else {
+            BvhView v = bvh_.view();
+            if (k == CpuKernel::stackless_binder) v.keys = keys_.view();
+            trace_cpu(v, rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit, k);
+        }
         return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     }
     HitSummary hit_summary() override {
@@ -176,6 +181,7 @@ private:
     MeshView mesh_;
     HostBvh bvh_;
     HostBvh4 bvh4_;
+    HostBacktrackKeys keys_;  // stackless_binder's table, built on first use (untimed)
     double collapse_ms_ = 0;
     std::vector<Ray> primary_, rays_, base_;  // base_: the generated order, once sorted
     std::vector<int32_t> order_;

@@ -111,6 +111,10 @@ public:
             fmt::print(stderr, "  8-wide collapse (device): {} nodes, depth {}, {:.1f} ms\n", bvh_.wide_node_count,
                        bvh_.wide_depth, collapse_ms_);
         }
+        if (cuda::kernel_needs_backtrack_keys(kernel) && !bvh_.has_backtrack_keys()) {  // once per tree, untimed
+            cuda::attach_backtrack_keys(bvh_, stream_);
+            fmt::print(stderr, "  backtrack keys (host-built): {} slots\n", bvh_.key_slot_count);
+        }
         if (fresh) GROVE_CUDA_CHECK(cudaMemsetAsync(flush_.data(), fresh_byte_++, flush_.size(), stream_));
         GROVE_CUDA_CHECK(cudaEventRecord(e0_, stream_));
         last_launch_ = cuda::trace(bvh_.view(), rays_.as<Ray>(), hits_.as<Hit>(), n_, any_hit, kernel, stream_);

@@ -63,7 +63,7 @@ int main(int argc, char** argv) {
                 const int64_t n = static_cast<int64_t>(rays.size());
                 std::vector<Hit> ref(n), got(n);
                 trace_cpu(b.view(), rays.data(), ref.data(), n, false, CpuKernel::stack);
-                for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stack_bvh4,
+                for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder, CpuKernel::stack_bvh4,
                                     CpuKernel::ylitie_cwbvh, CpuKernel::ylitie_cwbvh_nearest}) {
                     for (bool any_hit : {false, true}) {
                         trace_cpu(b.view(), rays.data(), got.data(), n, any_hit, k);

@@ -101,6 +101,20 @@ struct CwbvhView {
 // What kernels take by value. The root is node 0. Works for host and device memory alike.
 // `wide` is the tree's 8-wide collapse when one is attached (attach_cwbvh), else empty; only
 // the cwbvh kernels read it.
+// Binder & Keller 2016's backtracking table (stackless_binder kernels): each inner node's path
+// key (the root 1; child slot s of the node with key k: 2k + s) and its index, in an
+// open-addressing table of 2^(64 - shift) slots (build_backtrack_keys).
+struct BkSlot {
+    uint64_t key = 0;  // 0: empty
+    int32_t node = -1;
+    int32_t unused = 0;
+};
+struct BacktrackKeys {
+    const BkSlot* slots = nullptr;
+    uint32_t mask = 0;  // slot count - 1
+    int32_t shift = 64;
+};
+
 struct BvhView {
     const BvhNode* nodes = nullptr;
     const PackedTri* tris = nullptr;
@@ -108,6 +122,7 @@ struct BvhView {
     int32_t tri_count = 0;
     int32_t depth = 0;  // longest root-to-leaf path in nodes; the stack kernels check it
     CwbvhView wide{};
+    BacktrackKeys keys{};  // the stackless_binder kernels' table, when attached
 };
 
 enum class Builder { lbvh, sah };

@@ -27,7 +27,10 @@ void validate_bvh(const BvhView& bvh, const MeshView& mesh);
 // ylitie_cwbvh_nearest: the same tree, closest hits with children nearest first (as on the GPU).
 // stackless_afra: Afra & Szirmay-Kalos's bitstack traversal (nearer child first, parent links,
 // no stack); trees of up to 130 levels.
-enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest, brute_force, stackless_afra };
+// stackless_binder: Binder & Keller's variant of it, backtracking through a table of path keys
+// (bvh.keys, else built per call) instead of the parent links; trees of up to 65 levels.
+enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest, brute_force, stackless_afra,
+                       stackless_binder };
 const char* to_string(CpuKernel k);
 CpuKernel parse_cpu_kernel(const std::string& s);
 
@@ -65,6 +68,19 @@ void validate_cwbvh(const CwbvhView& wide, const MeshView& mesh);
 // The `ylitie_cwbvh` kernels on the CPU: the traversal bodies the GPU kernels run (nearest:
 // trace_cwbvh_nearest for closest hits; it refuses wide trees deeper than 28).
 void trace_cpu_cwbvh(const CwbvhView& wide, const Ray* rays, Hit* hits, int64_t n, bool any_hit, bool nearest = false);
+
+// Binder & Keller's backtracking table over the tree's inner nodes: every inner node's path key
+// and index, at most half the slots filled. Throws grove::Error for trees of more than 65
+// levels (the keys are 64-bit).
+struct HostBacktrackKeys {
+    std::vector<BkSlot> slots;
+    int32_t shift = 64;
+    BacktrackKeys view() const {
+        if (slots.empty()) return {};
+        return {slots.data(), static_cast<uint32_t>(slots.size() - 1), shift};
+    }
+};
+HostBacktrackKeys build_backtrack_keys(const BvhView& bvh);
 
 // The brute-force reference over the mesh itself (no BVH).
 void trace_brute_force(const MeshView& mesh, const Ray* rays, Hit* hits, int64_t n, bool any_hit);

@@ -78,11 +78,15 @@ public:
     HostBvh download() const;
     void upload(const HostBvh& h);
     bool has_cwbvh() const { return wide_node_count > 0; }
+    bool has_backtrack_keys() const { return key_slot_count > 0; }
 
     DeviceBuffer nodes, tris;
     int32_t node_count = 0, tri_count = 0, depth = 0;
     DeviceBuffer wide_nodes, wide_tris;
     int32_t wide_node_count = 0, wide_tri_count = 0, wide_depth = 0;
+    DeviceBuffer key_slots;  // attach_backtrack_keys
+    uint32_t key_slot_count = 0;
+    int32_t key_shift = 64;
 };
 
 // Collapses the tree to the compressed 8-wide layout of Ylitie et al. 2017 for the
@@ -91,6 +95,10 @@ public:
 void attach_cwbvh(DeviceBvh& bvh, cudaStream_t stream = nullptr);
 // Whether a kernel traverses the 8-wide tree (and so needs attach_cwbvh first).
 bool kernel_needs_cwbvh(const std::string& kernel);
+// Binder & Keller's backtracking table for the stackless_binder kernels, built on the host
+// from the downloaded nodes (build_backtrack_keys) and uploaded; builds and uploads drop it.
+void attach_backtrack_keys(DeviceBvh& bvh, cudaStream_t stream = nullptr);
+bool kernel_needs_backtrack_keys(const std::string& kernel);
 
 // Reusable scratch of the builders: allocation happens in reserve(), never inside build().
 class BuildWorkspace {

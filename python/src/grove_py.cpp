@@ -460,9 +460,23 @@ struct PyBvh {
 #endif
         return host.view();
     }
-    // The view for a kernel: the 8-wide tree is collapsed on first use of a CWBVH kernel.
+    // The view for a kernel: the 8-wide tree is collapsed on first use of a CWBVH kernel, the
+    // key table built on first use of a stackless_binder kernel.
     mutable std::mutex wide_mutex;
     BvhView view_for(const std::string& kernel) const {
+        if (kernel.rfind("stackless_binder", 0) == 0) {
+            std::lock_guard<std::mutex> lock(wide_mutex);
+#if GROVE_WITH_CUDA
+            if (where.cuda) {
+                if (!dev->has_backtrack_keys()) cuda::attach_backtrack_keys(*dev);
+                return view();
+            }
+#endif
+            if (host_keys.slots.empty()) host_keys = build_backtrack_keys(host.view());
+            BvhView v = view();
+            v.keys = host_keys.view();
+            return v;
+        }
         const bool wide = kernel.rfind("ylitie_", 0) == 0 || kernel == "cwbvh";
         if (wide) {
             std::lock_guard<std::mutex> lock(wide_mutex);
@@ -478,6 +492,7 @@ struct PyBvh {
         return v;
     }
     mutable HostCwbvh host_wide;
+    mutable HostBacktrackKeys host_keys;
     HostBvh host_copy() const {
 #if GROVE_WITH_CUDA
         if (where.cuda) {

@@ -99,7 +99,7 @@ def test_any_hit_matches_reference(device, case):
     check_any(v, ix, org, d, lo, hi, occ)
 
 
-@given(case=cases(), kernel=st.sampled_from(["stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest", "stackless_afra", "brute_force"]))
+@given(case=cases(), kernel=st.sampled_from(["stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest", "stackless_afra", "stackless_binder", "brute_force"]))
 def test_cpu_kernels_match_reference(case, kernel):
     v, ix, (org, d, tmin, tmax), cfg = case
     bvh = grove.build(grove.Mesh(v, ix), device="cpu", **cfg)

@@ -24,7 +24,8 @@ Device default_device() { return cuda_available() ? Device::cuda : Device::cpu; 
 
 std::vector<std::string> kernel_names(Device d) {
     if (d == Device::cuda) return cuda_kernel_names();
-    return {"stack", "stackless_hapala", "stackless_afra", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest"};
+    return {"stack", "stackless_hapala", "stackless_afra", "stackless_binder", "stack_bvh4", "ylitie_cwbvh",
+            "ylitie_cwbvh_nearest"};
 }
 
 namespace {
@@ -35,6 +36,8 @@ struct CpuAccel final : Accel::Impl {
     mutable HostBvh4 bvh4;  // collapsed on first use of stack_bvh4
     mutable std::once_flag wide_once;
     mutable HostCwbvh wide;  // collapsed on first use of ylitie_cwbvh
+    mutable std::once_flag keys_once;
+    mutable HostBacktrackKeys keys;  // built on first use of stackless_binder
     HostBvh host_bvh() const override { return bvh; }
     void trace(const Ray* rays, Hit* hits, int64_t n, bool any_hit, const std::string& kernel) const override {
         const CpuKernel k = kernel.empty() ? CpuKernel::stack : parse_cpu_kernel(kernel);
@@ -47,6 +50,10 @@ struct CpuAccel final : Accel::Impl {
         if (k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) {
             std::call_once(wide_once, [&] { wide = collapse_cwbvh(v); });
             v.wide = wide.view();
+        }
+        if (k == CpuKernel::stackless_binder) {
+            std::call_once(keys_once, [&] { keys = build_backtrack_keys(v); });
+            v.keys = keys.view();
         }
         trace_cpu(v, rays, hits, n, any_hit, k);
     }

@@ -6,6 +6,7 @@
 #include "grove/error.hpp"
 #include "src/core/karras.hpp"
 #include "src/core/lbvh.hpp"
+#include "src/core/stackless_binder.hpp"
 
 namespace grove {
 
@@ -163,6 +164,36 @@ void validate_bvh(const BvhView& b, const MeshView& m) {
     }
     for (int32_t t = 0; t < b.tri_count; ++t)
         if (!slot_seen[t]) fail("triangle slot " + std::to_string(t) + " is in no leaf");
+}
+
+HostBacktrackKeys build_backtrack_keys(const BvhView& b) {
+    check_view_depth(b);
+    HostBacktrackKeys out;
+    if (b.node_count < 1) return out;
+    if (afra_edges_needed(b.depth) > binder_max_edges)
+        throw Error("BVH depth " + std::to_string(b.depth) + " exceeds stackless_binder's limit of " +
+                    std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra");
+    int bits = 1;  // at least twice the node count, so a probe soon meets an empty slot
+    while ((uint64_t{1} << bits) < 2 * static_cast<uint64_t>(b.node_count)) ++bits;
+    out.slots.assign(size_t{1} << bits, BkSlot{});
+    out.shift = 64 - bits;
+    const uint32_t mask = static_cast<uint32_t>(out.slots.size() - 1);
+    std::vector<std::pair<int32_t, uint64_t>> stack{{0, 1}};
+    int64_t inserted = 0;
+    while (!stack.empty()) {
+        const auto [node, key] = stack.back();
+        stack.pop_back();
+        if (++inserted > b.node_count) throw Error("build_backtrack_keys: a node is reached twice");
+        binder_insert(out.slots.data(), mask, out.shift, key, node);
+        for (int s = 0; s < 2; ++s) {
+            const int32_t c = b.nodes[node].child[s];
+            if (is_leaf_ref(c)) continue;
+            if (c <= 0 || c >= b.node_count) throw Error("build_backtrack_keys: child index out of range");
+            if (key >> 63) throw Error("build_backtrack_keys: the tree is deeper than its depth field says");
+            stack.push_back({c, 2 * key + static_cast<uint64_t>(s)});
+        }
+    }
+    return out;
 }
 
 }  // namespace grove

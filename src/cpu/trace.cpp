@@ -6,6 +6,7 @@
 #include "grove/error.hpp"
 #include "src/core/lbvh.hpp"
 #include "src/core/stackless_afra.hpp"
+#include "src/core/stackless_binder.hpp"
 #include "src/core/traverse.hpp"
 #include "src/cpu/parallel.hpp"
 
@@ -19,6 +20,7 @@ const char* to_string(CpuKernel k) {
         case CpuKernel::ylitie_cwbvh_nearest: return "ylitie_cwbvh_nearest";
         case CpuKernel::brute_force: return "brute_force";
         case CpuKernel::stackless_afra: return "stackless_afra";
+        case CpuKernel::stackless_binder: return "stackless_binder";
         default: return "stack";
     }
 }
@@ -29,8 +31,9 @@ CpuKernel parse_cpu_kernel(const std::string& s) {
     if (s == "ylitie_cwbvh" || s == "cwbvh") return CpuKernel::ylitie_cwbvh;
     if (s == "ylitie_cwbvh_nearest") return CpuKernel::ylitie_cwbvh_nearest;
     if (s == "stackless_afra") return CpuKernel::stackless_afra;
+    if (s == "stackless_binder") return CpuKernel::stackless_binder;
     if (s == "brute" || s == "brute_force") return CpuKernel::brute_force;
-    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless_hapala, stackless_afra, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest or brute_force)");
+    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless_hapala, stackless_afra, stackless_binder, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest or brute_force)");
 }
 
 void validate_rays(const Ray* rays, int64_t n) {
@@ -76,6 +79,19 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
         if (!fits)
             throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds stackless_afra's limit of " +
                         std::to_string(BitStack128::capacity + 2) + "; use stackless_hapala");
+        return;
+    }
+    if (kernel == CpuKernel::stackless_binder) {  // the attached table, else one built here
+        HostBacktrackKeys own;
+        if (!bvh.keys.slots) own = build_backtrack_keys(bvh);
+        const BacktrackKeys keys = bvh.keys.slots ? bvh.keys : own.view();
+        cpu::for_each_index(
+            n,
+            [&](int64_t i) {
+                hits[i] = any_hit ? trace_stackless_binder_ww<true>(keys, ln, lt, rays[i])
+                                  : trace_stackless_binder_ww<false>(keys, ln, lt, rays[i]);
+            },
+            256);
         return;
     }
     cpu::for_each_index(

@@ -33,6 +33,10 @@ struct CudaAccel final : Accel::Impl {
             std::lock_guard<std::mutex> lock(wide_mutex);
             if (!bvh.has_cwbvh()) cuda::attach_cwbvh(bvh);
         }
+        if (cuda::kernel_needs_backtrack_keys(kernel)) {
+            std::lock_guard<std::mutex> lock(wide_mutex);
+            if (!bvh.has_backtrack_keys()) cuda::attach_backtrack_keys(bvh);
+        }
         GROVE_CUDA_CHECK(cudaMemcpy(rays.data(), r, sizeof(Ray) * n, cudaMemcpyHostToDevice));
         cuda::trace(bvh.view(), rays.as<Ray>(), hits.as<Hit>(), n, any_hit, kernel);
         GROVE_CUDA_CHECK(cudaMemcpy(h, hits.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));

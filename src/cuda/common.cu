@@ -2,7 +2,9 @@
 #include <algorithm>
 #include <cstdlib>
 #include <string>
+#include <vector>
 
+#include "grove/cpu.hpp"
 #include "grove/error.hpp"
 #include "src/cuda/common.cuh"
 
@@ -105,6 +107,7 @@ BvhView DeviceBvh::view() const {
     BvhView v{nodes.as<BvhNode>(), tris.as<PackedTri>(), node_count, tri_count, depth};
     if (wide_node_count > 0)
         v.wide = {wide_nodes.as<CwbvhNode>(), wide_tris.as<PackedTri>(), wide_node_count, wide_tri_count, wide_depth};
+    if (key_slot_count > 0) v.keys = {key_slots.as<BkSlot>(), key_slot_count - 1, key_shift};
     return v;
 }
 
@@ -153,6 +156,24 @@ void DeviceBvh::upload(const HostBvh& h) {
     tri_count = static_cast<int32_t>(h.tris.size());
     depth = h.depth;
     upload_wide(*this, h.wide);
+    key_slot_count = 0;  // described the old tree
+}
+
+void attach_backtrack_keys(DeviceBvh& bvh, cudaStream_t stream) {
+    if (bvh.node_count <= 0) throw Error("attach_backtrack_keys: the tree has no nodes");
+    bvh.key_slot_count = 0;
+    std::vector<BvhNode> nodes(bvh.node_count);
+    GROVE_CUDA_CHECK(cudaMemcpyAsync(nodes.data(), bvh.nodes.data(), sizeof(BvhNode) * nodes.size(),
+                                     cudaMemcpyDeviceToHost, stream));
+    GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));
+    BvhView host{nodes.data(), nullptr, bvh.node_count, bvh.tri_count, bvh.depth};
+    const HostBacktrackKeys keys = build_backtrack_keys(host);
+    bvh.key_slots.reserve(sizeof(BkSlot) * keys.slots.size());
+    GROVE_CUDA_CHECK(cudaMemcpyAsync(bvh.key_slots.data(), keys.slots.data(), sizeof(BkSlot) * keys.slots.size(),
+                                     cudaMemcpyHostToDevice, stream));
+    GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));  // `keys` goes out of scope
+    bvh.key_slot_count = static_cast<uint32_t>(keys.slots.size());
+    bvh.key_shift = keys.shift;
 }
 
 double measure_copy_bandwidth(size_t bytes) {

@@ -373,7 +373,8 @@ BuildStats build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildWorkspace&
     if (m.triangle_count <= 0) throw Error("build_lbvh: the mesh has no triangles");
     if (m.triangle_count >= max_triangles) throw Error("build_lbvh: too many triangles");
     if (cfg.builder != Builder::lbvh) throw Error("build_lbvh: the device builder is LBVH only (use the CPU for SAH)");
-    out.wide_node_count = 0;  // the 8-wide tree of the old tree goes with it
+    out.wide_node_count = 0;  // the 8-wide tree and key table of the old tree go with it
+    out.key_slot_count = 0;
     ws.reserve(m.triangle_count, cfg);
     // Output buffers grow here, outside the timed region.
     const int64_t slots = cfg.variant == LbvhVariant::fused_apetrei ? m.triangle_count : m.triangle_count - 1;

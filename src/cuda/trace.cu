@@ -19,6 +19,7 @@ const KernelList& kernel_registry() {
         register_hapala_kernels(k);
         register_ylitie_kernels(k);
         register_afra_kernels(k);
+        register_binder_kernels(k);
         // The first is the default: Aila & Laine's dynamic fetch, the fastest kernel on every AO
         // and diffuse cell of the seed study's ten scenes and within 9% of the fastest binary
         // kernel on primary rays; 1.13-2.08x core_stack, the default before (H100, 2026-12-14).
@@ -34,6 +35,12 @@ const char* default_kernel_name() { return kernel_registry().front().name; }
 bool kernel_needs_cwbvh(const std::string& kernel) {
     for (const auto& k : kernel_registry())
         if (kernel == k.name) return k.needs_cwbvh;
+    return false;
+}
+
+bool kernel_needs_backtrack_keys(const std::string& kernel) {
+    for (const auto& k : kernel_registry())
+        if (kernel == k.name) return k.needs_keys;
     return false;
 }
 
@@ -149,6 +156,9 @@ TraceLaunch trace(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, boo
             throw Error("CWBVH depth " + std::to_string(bvh.wide.depth) + " exceeds the kernel's stack of " +
                         std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
     }
+    if (e->needs_keys && (!bvh.keys.slots || bvh.keys.mask == 0))
+        throw Error(std::string("kernel ") + e->name +
+                    " backtracks through path keys: call grove::cuda::attach_backtrack_keys on the BVH first");
     if (e->needs_stack && bvh.depth > traversal_stack_size + 1)
         throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds the stack kernels' limit of " +
                     std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");

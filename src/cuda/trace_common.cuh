@@ -33,6 +33,7 @@ struct KernelEntry {
     bool needs_stack;    // bounded by traversal_stack_size
     bool uses_textures;  // needs node_tex / tri_tex
     bool needs_cwbvh = false;  // traverses bvh.wide (attach_cwbvh)
+    bool needs_keys = false;   // backtracks through bvh.keys (attach_backtrack_keys)
 };
 
 // Each kernel file has one function adding its kernels; trace.cu calls them all (explicit, so
@@ -44,6 +45,7 @@ void register_aila_kernels(KernelList& out);    // trace_aila.cu
 void register_hapala_kernels(KernelList& out);  // trace_hapala.cu
 void register_ylitie_kernels(KernelList& out);  // trace_ylitie.cu
 void register_afra_kernels(KernelList& out);    // trace_afra.cu
+void register_binder_kernels(KernelList& out);  // trace_binder.cu
 
 // Read-only loads through the non-coherent path, as four / three 16-byte loads.
 struct LdgNodeLoader {

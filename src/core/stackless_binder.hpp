@@ -1,0 +1,182 @@
+// Binder & Keller 2016 ("Efficient Stackless Hierarchy Traversal on GPUs with Backtracking in
+// Constant Time"), on the binary tree: Áfra's bitstack traversal (stackless_afra.hpp), but a
+// backtrack finds the pending node through its path key in a hash table instead of climbing
+// the parent links. The current node's key is kept next to the bitstack: descending to child
+// slot s makes it 2k + s, and the pending sibling k levels up is (key >> k) ^ 1. So a
+// backtrack that misses the register flag cache costs one table probe (rarely two), not a
+// chain of dependent parent loads.
+//
+// Deviations from the paper: open addressing with linear probing (load factor <= 1/2) instead
+// of its perfect hash, and no re-test of a table-found node's box against the hit found since
+// (the visit that follows tests its children). Keys are 64-bit: trees of up to 65 levels.
+#pragma once
+#include <cstdint>
+
+#include "src/core/stackless_afra.hpp"
+
+namespace grove {
+
+// Inner-to-inner edges a 64-bit key can hold below the root's leading 1.
+constexpr int binder_max_edges = 63;
+
+GROVE_HD uint32_t binder_slot_of(uint64_t key, int32_t shift) {
+    return static_cast<uint32_t>((key * 0x9E3779B97F4A7C15ull) >> shift);
+}
+
+GROVE_HD BkSlot load_bk_slot(const BkSlot* p) {
+#if GROVE_ON_DEVICE
+    const uint4 v = __ldg(reinterpret_cast<const uint4*>(p));
+    BkSlot s;
+    s.key = (static_cast<uint64_t>(v.y) << 32) | v.x;
+    s.node = static_cast<int32_t>(v.z);
+    return s;
+#else
+    return *p;
+#endif
+}
+
+// The node with this key, or -1 when the table lacks it (then the ray ends: a wrong table,
+// which the tests would catch, must not hang a kernel).
+GROVE_HD int32_t binder_find(const BacktrackKeys& t, uint64_t key) {
+    uint32_t i = binder_slot_of(key, t.shift);
+    for (uint32_t probes = 0; probes <= t.mask; ++probes, i = (i + 1) & t.mask) {
+        const BkSlot s = load_bk_slot(t.slots + i);
+        if (s.key == key) return s.node;
+        if (s.key == 0) return -1;
+    }
+    return -1;
+}
+
+// Inserts (host side, one thread): the table has at least one empty slot.
+inline void binder_insert(BkSlot* slots, uint32_t mask, int32_t shift, uint64_t key, int32_t node) {
+    uint32_t i = binder_slot_of(key, shift);
+    while (slots[i].key != 0) i = (i + 1) & mask;
+    slots[i].key = key;
+    slots[i].node = node;
+}
+
+struct BinderFlag {
+    int32_t node = -1;  // -1: empty
+    float t = 0.0f;
+};
+
+// The per-ray state: the bitstack, the current node and its key, and the newest pending
+// flags in registers (as AfraCursor's, without the parent links the climb needed).
+template <int Cached>
+struct BinderCursor {
+    BitStack64 bits;
+    uint64_t key = 1;
+    int32_t node = 0;
+    BinderFlag flag[Cached > 0 ? Cached : 1];
+
+    GROVE_HD void cache(int32_t n, float t) {
+        if (Cached == 0) return;
+#if GROVE_ON_DEVICE
+#pragma unroll
+#endif
+        for (int k = (Cached > 0 ? Cached : 1) - 1; k > 0; --k) flag[k] = flag[k - 1];
+        flag[0] = {n, t};
+    }
+    GROVE_HD BinderFlag take() {
+        const BinderFlag f = flag[0];
+#if GROVE_ON_DEVICE
+#pragma unroll
+#endif
+        for (int k = 0; k + 1 < (Cached > 0 ? Cached : 1); ++k) flag[k] = flag[k + 1];
+        flag[(Cached > 0 ? Cached : 1) - 1].node = -1;
+        return f;
+    }
+};
+
+// afra_visit with the key: tests c.node's children, hands back the hit leaves (nearer first)
+// and descends to the nearer hit inner child, flagging the other. False: nothing entered.
+template <int Cached, class NodeLoader>
+GROVE_HD bool binder_visit(BinderCursor<Cached>& c, const NodeLoader& load_node, const RayBoxPre& bpre, float tmin,
+                           float hit_t, int32_t& leaf0, int32_t& leaf1) {
+    const BvhNode n = load_node(c.node);
+    float t0, t1;
+    const int mask = test_children(n, bpre, tmin, hit_t, t0, t1);
+    leaf0 = leaf1 = 0;
+    if (mask == 0) return false;
+    const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
+    const int32_t a = first0 ? n.child[0] : n.child[1];
+    const int32_t b = first0 ? n.child[1] : n.child[0];
+    int32_t next = -1;
+    bool next_is_a = true;
+    if (is_leaf_ref(a))
+        leaf0 = a;
+    else
+        next = a;
+    bool flagged = false;
+    if (mask == 3) {
+        if (is_leaf_ref(b)) {
+            if (leaf0 == 0)
+                leaf0 = b;
+            else
+                leaf1 = b;
+        } else if (next >= 0) {
+            flagged = true;
+            c.cache(b, first0 ? t1 : t0);
+        } else {
+            next = b;
+            next_is_a = false;
+        }
+    }
+    if (next < 0) return false;
+    c.bits.push(flagged);
+    c.key = 2 * c.key + ((first0 == next_is_a) ? 0u : 1u);  // a is child 0 when first0
+    c.node = next;
+    return true;
+}
+
+// On to the newest pending node that the hit so far does not cull (cached flags carry their
+// entry distance; a table-found node is entered untested). False: the ray is done.
+template <bool AnyHit, int Cached>
+GROVE_HD bool binder_backtrack(BinderCursor<Cached>& c, const BacktrackKeys& keys, float hit_t) {
+    for (;;) {
+        if (c.bits.empty()) return false;
+        const bool cached = Cached > 0 && c.flag[0].node >= 0;  // the newest flag is the lowest set bit
+        c.key = (c.key >> c.bits.drop_done()) ^ 1u;
+        c.bits.take_pending();
+        if (cached) {
+            const BinderFlag f = c.take();
+            if (!AnyHit && f.t > hit_t) continue;
+            c.node = f.node;
+            return true;
+        }
+        c.node = binder_find(keys, c.key);
+        return c.node >= 0;
+    }
+}
+
+// One while-while round: inner nodes (backtracking where nothing is entered) until a visit
+// hands back leaves, then the leaves. `entered` false: backtrack first. False: the ray is done.
+template <bool AnyHit, int Cached, class NodeLoader, class TriLoader>
+GROVE_HD bool binder_ww_round(BinderCursor<Cached>& c, const BacktrackKeys& keys, const NodeLoader& load_node,
+                              const TriLoader& load_tri, const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre,
+                              Hit& hit, bool& entered) {
+    int32_t leaf0, leaf1;
+    for (;;) {
+        if (!entered && !binder_backtrack<AnyHit>(c, keys, hit.t)) return false;
+        entered = binder_visit(c, load_node, bpre, ray.tmin, hit.t, leaf0, leaf1);
+        if (leaf0 < 0) break;
+    }
+    if (intersect_leaf<AnyHit>(leaf0, load_tri, ray, tpre, hit) && AnyHit) return false;
+    if (leaf1 < 0 && intersect_leaf<AnyHit>(leaf1, load_tri, ray, tpre, hit) && AnyHit) return false;
+    return true;
+}
+
+template <bool AnyHit, int Cached = 4, class NodeLoader, class TriLoader>
+GROVE_HD Hit trace_stackless_binder_ww(const BacktrackKeys& keys, const NodeLoader& load_node,
+                                       const TriLoader& load_tri, Ray ray) {
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    Hit hit = miss_hit(ray);
+    BinderCursor<Cached> c;
+    bool entered = true;
+    while (binder_ww_round<AnyHit>(c, keys, load_node, load_tri, ray, bpre, tpre, hit, entered)) {
+    }
+    return hit;
+}
+
+}  // namespace grove

@@ -1,0 +1,102 @@
+// Binder & Keller 2016 ("Efficient Stackless Hierarchy Traversal on GPUs with Backtracking in
+// Constant Time"), binary tree: src/core/stackless_binder.hpp on the GPU. The state is the
+// 64-bit bitstack, the node's path key, a node index and a 4-entry register flag cache; a
+// backtrack past the cache costs one probe of the key table (bvh.keys) instead of Áfra's
+// chain of dependent parent loads.
+//
+//   stackless_binder_ww     one thread per ray, in Aila & Laine's while-while shape.
+//   stackless_binder_ww_df  the same with dynamic fetch: one round per lane, then the warp
+//                           votes on a refill (as stackless_afra_ww_df).
+//
+// Under ITS: every vote is over the full warp from warp-uniform control flow with an explicit
+// predicate ("holds a ray"), as in trace_afra.cu; no shared memory.
+#include <string>
+
+#include "grove/error.hpp"
+#include "src/core/stackless_binder.hpp"
+#include "src/cuda/trace_common.cuh"
+#include "src/cuda/warp_launch.cuh"
+
+namespace grove::cuda {
+namespace {
+
+constexpr unsigned kFull = warp::full_mask;
+constexpr int kFetchThreshold = warp::fetch_threshold;
+constexpr int kCached = 4;
+
+struct KParams {
+    BvhView bvh;
+    const Ray* rays;
+    Hit* hits;
+    int n;
+    int* counter;
+};
+
+template <bool AnyHit>
+__global__ void GROVE_TRACE_BOUNDS stackless_binder_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    const int stride = gridDim.x * blockDim.x;
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
+        store_hit(p.hits, i, trace_stackless_binder_ww<AnyHit, kCached>(p.bvh.keys, ln, lt, load_ray(p.rays, i)));
+}
+
+template <bool AnyHit>
+__global__ void GROVE_TRACE_BOUNDS stackless_binder_df_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    Ray ray{};
+    RayBoxPre bpre{};
+    RayTriPre tpre{};
+    Hit hit{};
+    BinderCursor<kCached> c;
+    bool entered = true;      // false: backtrack before the next visit
+    int ray_index = -1;       // the lane's ray, -1 = none
+    bool exhausted = false;   // warp-uniform: the counter has passed n
+    for (;;) {
+        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
+            ray = load_ray(p.rays, ray_index);
+            bpre = make_ray_box_pre(ray);
+            tpre = make_ray_tri_pre(ray);
+            hit = miss_hit(ray);
+            c = BinderCursor<kCached>{};
+            entered = true;
+        }
+        if (!__any_sync(kFull, ray_index >= 0)) break;
+        if (ray_index >= 0 &&
+            !binder_ww_round<AnyHit>(c, p.bvh.keys, ln, lt, ray, bpre, tpre, hit, entered)) {
+            store_hit(p.hits, ray_index, hit);
+            ray_index = -1;
+        }
+    }
+}
+
+using KernelFn = void (*)(KParams);
+
+template <bool DynamicFetch>
+struct Tag {
+    static constexpr const char* name = DynamicFetch ? "stackless_binder_ww_df" : "stackless_binder_ww";
+    static constexpr bool persistent = DynamicFetch;
+    template <bool A>
+    static constexpr KernelFn kernel = DynamicFetch ? stackless_binder_df_kernel<A> : stackless_binder_kernel<A>;
+};
+
+template <class T>
+TraceLaunch launch(const TraceArgs& a) {
+    if (afra_edges_needed(a.bvh.depth) > binder_max_edges)
+        throw Error("BVH depth " + std::to_string(a.bvh.depth) + " exceeds " + T::name + "'s limit of " +
+                    std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra_ww");
+    const auto make = [&](int64_t off, int n, int* counter) {
+        return KParams{a.bvh, a.rays + off, a.hits + off, n, counter};
+    };
+    return warp::launch_chunked<T>(a, make);
+}
+
+}  // namespace
+
+void register_binder_kernels(KernelList& out) {
+    out.push_back({Tag<false>::name, launch<Tag<false>>, false, false, false, true});
+    out.push_back({Tag<true>::name, launch<Tag<true>>, false, false, false, true});
+}
+
+}  // namespace grove::cuda
