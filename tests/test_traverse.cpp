@@ -819,26 +819,6 @@ void check_binder_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>&
     EXPECT_TRUE(test::same_occlusion(ref, any));
 }
 
-TEST(Traverse, StacklessBinderCacheSizesAgree) {
-    BuildConfig sah;
-    sah.builder = Builder::sah;
-    const Mesh soup = generate_soup(3000, 11), hair = generate_from_spec("hairball:3000:12"),
-               cat = generate_soup(60, 13);
-    const std::vector<std::pair<const Mesh*, HostBvh>> cases = {{&soup, build_bvh_cpu(soup.view())},
-                                                                {&soup, build_bvh_cpu(soup.view(), sah)},
-                                                                {&hair, build_bvh_cpu(hair.view(), sah)},
-                                                                {&cat, test::caterpillar_bvh(cat)},
-                                                                {&cat, test::comb_bvh(cat)}};
-    for (const auto& [m, b] : cases) {
-        const std::vector<Ray> rays = test::random_rays(*m, 3000, 5);
-        std::vector<Hit> ref(rays.size());
-        trace_brute_force(m->view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
-        check_binder_cache<0>(*m, b, rays, ref);
-        check_binder_cache<1>(*m, b, rays, ref);
-        check_binder_cache<4>(*m, b, rays, ref);
-    }
-}
-
 // The bitstack's two words behave as one 128-bit integer.
 TEST(Traverse, BitStack128ShiftsAcrossWords) {
     BitStack128 s;
@@ -885,11 +865,14 @@ void check_afra_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>& r
     }
 }
 
-TEST(Traverse, StacklessAfraCacheSizesAgree) {
+// The flag-cache tests' trees: LBVH and SAH trees of a soup, a SAH hairball, and a caterpillar
+// and a comb over `deep` triangles; f(mesh, tree, rays, brute-force hits) for each.
+template <class F>
+void for_cache_trees(int deep, F f) {
     BuildConfig sah;
     sah.builder = Builder::sah;
     const Mesh soup = generate_soup(3000, 11), hair = generate_from_spec("hairball:3000:12"),
-               cat = generate_soup(90, 13);
+               cat = generate_soup(deep, 13);
     const std::vector<std::pair<const Mesh*, HostBvh>> cases = {{&soup, build_bvh_cpu(soup.view())},
                                                                 {&soup, build_bvh_cpu(soup.view(), sah)},
                                                                 {&hair, build_bvh_cpu(hair.view(), sah)},
@@ -899,10 +882,24 @@ TEST(Traverse, StacklessAfraCacheSizesAgree) {
         const std::vector<Ray> rays = test::random_rays(*m, 3000, 5);
         std::vector<Hit> ref(rays.size());
         trace_brute_force(m->view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
-        check_afra_cache<0>(*m, b, rays, ref);
-        check_afra_cache<1>(*m, b, rays, ref);
-        check_afra_cache<2>(*m, b, rays, ref);
-        check_afra_cache<3>(*m, b, rays, ref);
-        check_afra_cache<4>(*m, b, rays, ref);  // the while-while GPU kernels' size
+        f(*m, b, rays, ref);
     }
+}
+
+TEST(Traverse, StacklessAfraCacheSizesAgree) {
+    for_cache_trees(90, [](const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref) {
+        check_afra_cache<0>(m, b, rays, ref);
+        check_afra_cache<1>(m, b, rays, ref);
+        check_afra_cache<2>(m, b, rays, ref);
+        check_afra_cache<3>(m, b, rays, ref);
+        check_afra_cache<4>(m, b, rays, ref);  // the while-while GPU kernels' size
+    });
+}
+
+TEST(Traverse, StacklessBinderCacheSizesAgree) {
+    for_cache_trees(60, [](const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref) {
+        check_binder_cache<0>(m, b, rays, ref);
+        check_binder_cache<1>(m, b, rays, ref);
+        check_binder_cache<4>(m, b, rays, ref);
+    });
 }

@@ -101,6 +101,46 @@ struct AfraCursor {
     }
 };
 
+// A visited node's hit children, nearer first: the hit leaves go to leaf0, leaf1 (leaf refs are
+// negative, 0 = none), `next` is the nearer hit inner child to enter (-1: none), in child slot
+// `next_slot`, and `other` the farther one when both are inner (-1: none), to be flagged, entered
+// at `other_t`, in slot `other_slot`.
+struct HitChildren {
+    int32_t next = -1, other = -1;
+    int next_slot = 0, other_slot = 0;
+    float other_t = 0.0f;
+};
+GROVE_HD HitChildren order_hit_children(const BvhNode& n, int mask, float t0, float t1, int32_t& leaf0,
+                                        int32_t& leaf1) {
+    HitChildren h;
+    leaf0 = leaf1 = 0;
+    const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
+    const int32_t a = first0 ? n.child[0] : n.child[1];
+    const int32_t b = first0 ? n.child[1] : n.child[0];
+    if (is_leaf_ref(a)) {
+        leaf0 = a;
+    } else {
+        h.next = a;
+        h.next_slot = first0 ? 0 : 1;
+    }
+    if (mask == 3) {
+        if (is_leaf_ref(b)) {
+            if (leaf0 == 0)
+                leaf0 = b;
+            else
+                leaf1 = b;
+        } else if (h.next >= 0) {
+            h.other = b;
+            h.other_slot = first0 ? 1 : 0;
+            h.other_t = first0 ? t1 : t0;
+        } else {
+            h.next = b;
+            h.next_slot = first0 ? 1 : 0;
+        }
+    }
+    return h;
+}
+
 // Visits c.node: tests its children against [tmin, hit_t]; the hit leaves go to leaf0, leaf1
 // (nearer first; leaf refs are negative, 0 = none: the root is nobody's child) for the caller, and the cursor descends
 // to the nearer hit inner child, flagging (and caching) the other. Returns false when nothing was entered: the caller
@@ -114,32 +154,13 @@ GROVE_HD bool afra_visit(AfraCursor<Bits, Cached>& c, const NodeLoader& load_nod
     leaf0 = leaf1 = 0;
     up = n.parent;
     if (mask == 0) return false;
-    const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
-    const int32_t a = first0 ? n.child[0] : n.child[1];
-    const int32_t b = first0 ? n.child[1] : n.child[0];
-    int32_t next = -1;
-    if (is_leaf_ref(a))
-        leaf0 = a;
-    else
-        next = a;
-    bool flagged = false;
-    if (mask == 3) {
-        if (is_leaf_ref(b)) {
-            if (leaf0 == 0)
-                leaf0 = b;
-            else
-                leaf1 = b;
-        } else if (next >= 0) {  // b is flagged, and cached; it is child (first0 ? 1 : 0)
-            flagged = true;
-            c.cache(b, encode_parent(c.node, axis_of(n.axis_info), low_child_is_1(n.axis_info) == first0),
-                    first0 ? t1 : t0);
-        } else {
-            next = b;
-        }
-    }
-    if (next < 0) return false;
-    c.bits.push(flagged);
-    c.node = next;
+    const HitChildren h = order_hit_children(n, mask, t0, t1, leaf0, leaf1);
+    if (h.other >= 0)  // flagged, and cached
+        c.cache(h.other, encode_parent(c.node, axis_of(n.axis_info), low_child_is_1(n.axis_info) == (h.other_slot == 1)),
+                h.other_t);
+    if (h.next < 0) return false;
+    c.bits.push(h.other >= 0);
+    c.node = h.next;
     return true;
 }
 

@@ -98,34 +98,12 @@ GROVE_HD bool binder_visit(BinderCursor<Cached>& c, const NodeLoader& load_node,
     const int mask = test_children(n, bpre, tmin, hit_t, t0, t1);
     leaf0 = leaf1 = 0;
     if (mask == 0) return false;
-    const bool first0 = mask == 1 || (mask == 3 && t0 <= t1);
-    const int32_t a = first0 ? n.child[0] : n.child[1];
-    const int32_t b = first0 ? n.child[1] : n.child[0];
-    int32_t next = -1;
-    bool next_is_a = true;
-    if (is_leaf_ref(a))
-        leaf0 = a;
-    else
-        next = a;
-    bool flagged = false;
-    if (mask == 3) {
-        if (is_leaf_ref(b)) {
-            if (leaf0 == 0)
-                leaf0 = b;
-            else
-                leaf1 = b;
-        } else if (next >= 0) {
-            flagged = true;
-            c.cache(b, first0 ? t1 : t0);
-        } else {
-            next = b;
-            next_is_a = false;
-        }
-    }
-    if (next < 0) return false;
-    c.bits.push(flagged);
-    c.key = 2 * c.key + ((first0 == next_is_a) ? 0u : 1u);  // a is child 0 when first0
-    c.node = next;
+    const HitChildren h = order_hit_children(n, mask, t0, t1, leaf0, leaf1);
+    if (h.other >= 0) c.cache(h.other, h.other_t);
+    if (h.next < 0) return false;
+    c.bits.push(h.other >= 0);
+    c.key = 2 * c.key + static_cast<uint64_t>(h.next_slot);
+    c.node = h.next;
     return true;
 }
 
