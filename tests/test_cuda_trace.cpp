@@ -9,6 +9,7 @@
 
 #include "grove/cuda.hpp"
 #include "grove/grove.hpp"
+#include "src/core/stackless_binder.hpp"
 #include "tests/test_util.hpp"
 
 using namespace grove;
@@ -127,11 +128,24 @@ TEST(CudaTrace, CwbvhNeedsTheAttachedTree) {
     EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), 1, false, "stackless_binder_ww"), Error);
     cuda::attach_backtrack_keys(d);
     ASSERT_TRUE(d.has_backtrack_keys());
-    const HostBacktrackKeys hk = build_backtrack_keys(d.download().view());
+    // Built on the device: the host table's size, and every node under its key (the slot order
+    // of a parallel build may differ).
+    const HostBvh hb = d.download();
+    const HostBacktrackKeys hk = build_backtrack_keys(hb.view());
     ASSERT_EQ(d.key_slot_count, hk.slots.size());
     EXPECT_EQ(d.key_shift, hk.shift);
-    EXPECT_EQ(0, std::memcmp(download<BkSlot>(d.key_slots, hk.slots.size()).data(), hk.slots.data(),
-                             sizeof(BkSlot) * hk.slots.size()));
+    const std::vector<BkSlot> dev_slots = download<BkSlot>(d.key_slots, hk.slots.size());
+    const BacktrackKeys dk{dev_slots.data(), d.key_slot_count - 1, d.key_shift};
+    int64_t used = 0, keyed = 0;
+    for (const BkSlot& s : dev_slots) used += s.key != 0;
+    for (int32_t i = 0; i < static_cast<int32_t>(hb.nodes.size()); ++i) {
+        const uint64_t key = binder_key_of(hb.nodes.data(), static_cast<int32_t>(hb.nodes.size()), i);
+        if (key == 0) continue;
+        ++keyed;
+        ASSERT_EQ(binder_find(dk, key), i) << i;
+    }
+    EXPECT_EQ(used, keyed);
+    EXPECT_EQ(keyed, static_cast<int64_t>(hb.nodes.size()));  // the baseline build uses every node
     cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
     EXPECT_FALSE(d.has_backtrack_keys());
 }

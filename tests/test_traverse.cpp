@@ -775,9 +775,12 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
 TEST(Traverse, BacktrackKeysFindEveryNode) {
     BuildConfig sah;
     sah.builder = Builder::sah;
+    BuildConfig fused;  // its node array has an unused slot, which the table skips
+    fused.variant = LbvhVariant::fused_apetrei;
+    fused.max_leaf_size = 1;
     const Mesh soup = generate_soup(5000, 21), cat = generate_soup(65, 22), comb = generate_soup(128, 23);
-    for (const HostBvh& b : {build_bvh_cpu(soup.view()), build_bvh_cpu(soup.view(), sah), test::comb_bvh(comb),
-                             test::caterpillar_bvh(cat)}) {
+    for (const HostBvh& b : {build_bvh_cpu(soup.view()), build_bvh_cpu(soup.view(), sah),
+                             build_bvh_cpu(soup.view(), fused), test::comb_bvh(comb), test::caterpillar_bvh(cat)}) {
         const HostBacktrackKeys h = build_backtrack_keys(b.view());
         const BacktrackKeys t = h.view();
         ASSERT_GE(h.slots.size(), 2 * b.nodes.size());
@@ -797,9 +800,21 @@ TEST(Traverse, BacktrackKeysFindEveryNode) {
                 }
             }
         }
-        EXPECT_EQ(found, b.nodes.size());
+        size_t used = 0;
+        for (const BkSlot& slot : h.slots) used += slot.key != 0;
+        EXPECT_EQ(used, found);  // the reachable nodes, nothing else
+        EXPECT_GE(found + 1, b.nodes.size());
     }
     EXPECT_TRUE(build_backtrack_keys(BvhView{}).slots.empty());
+    // A broken parent link (a node claiming a parent whose children it is not among) is refused.
+    HostBvh broken = build_bvh_cpu(soup.view());
+    ASSERT_GT(broken.nodes.size(), 10u);
+    const int32_t victim = broken.nodes[0].child[0] >= 0 ? broken.nodes[0].child[0] : broken.nodes[0].child[1];
+    ASSERT_GT(victim, 0);
+    const int32_t last = static_cast<int32_t>(broken.nodes.size()) - 1;
+    const int32_t elsewhere = last == victim ? 1 : last;
+    broken.nodes[victim].parent = encode_parent(elsewhere, 0, false);
+    EXPECT_THROW(build_backtrack_keys(broken.view()), Error);
 }
 
 // Every flag cache size gives the reference's hits: with no cache every backtrack goes

@@ -112,8 +112,10 @@ public:
                        bvh_.wide_depth, collapse_ms_);
         }
         if (cuda::kernel_needs_backtrack_keys(kernel) && !bvh_.has_backtrack_keys()) {  // once per tree, untimed
+            const auto t0 = std::chrono::steady_clock::now();
             cuda::attach_backtrack_keys(bvh_, stream_);
-            fmt::print(stderr, "  backtrack keys (host-built): {} slots\n", bvh_.key_slot_count);
+            fmt::print(stderr, "  backtrack keys (device): {} slots, {:.2f} ms\n", bvh_.key_slot_count,
+                       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
         }
         if (fresh) GROVE_CUDA_CHECK(cudaMemsetAsync(flush_.data(), fresh_byte_++, flush_.size(), stream_));
         GROVE_CUDA_CHECK(cudaEventRecord(e0_, stream_));

@@ -95,8 +95,9 @@ public:
 void attach_cwbvh(DeviceBvh& bvh, cudaStream_t stream = nullptr);
 // Whether a kernel traverses the 8-wide tree (and so needs attach_cwbvh first).
 bool kernel_needs_cwbvh(const std::string& kernel);
-// Binder & Keller's backtracking table for the stackless_binder kernels, built on the host
-// from the downloaded nodes (build_backtrack_keys) and uploaded; builds and uploads drop it.
+// Binder & Keller's backtracking table for the stackless_binder kernels, built on the device
+// with build_backtrack_keys's per-node step (slot order may differ, the lookups do not);
+// synchronises the stream once. Builds and uploads drop it.
 void attach_backtrack_keys(DeviceBvh& bvh, cudaStream_t stream = nullptr);
 bool kernel_needs_backtrack_keys(const std::string& kernel);
 

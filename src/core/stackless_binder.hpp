@@ -12,6 +12,11 @@
 #pragma once
 #include <cstdint>
 
+#include <atomic>
+#if defined(__CUDACC__)
+#include <cuda/atomic>
+#endif
+
 #include "src/core/stackless_afra.hpp"
 
 namespace grove {
@@ -47,12 +52,71 @@ GROVE_HD int32_t binder_find(const BacktrackKeys& t, uint64_t key) {
     return -1;
 }
 
-// Inserts (host side, one thread): the table has at least one empty slot.
-inline void binder_insert(BkSlot* slots, uint32_t mask, int32_t shift, uint64_t key, int32_t node) {
+// Inner node i's path key, climbing its parent links to the root. 0 when the climb takes more
+// than binder_max_edges steps (a tree deeper than its keys hold) or meets a link that is out of
+// range or not its parent's child, or reaches a root other than node 0.
+GROVE_HD uint64_t binder_key_of(const BvhNode* nodes, int32_t node_count, int32_t i) {
+    uint64_t low = 0;  // the path's slot bits below the leading 1, newest lowest
+    for (int len = 0; len <= binder_max_edges; ++len) {
+        const int32_t link = nodes[i].parent;
+        if (link < 0) return i == 0 ? (uint64_t{1} << len) | low : 0;
+        const int32_t p = parent_index(link);
+        if (p < 0 || p >= node_count) return 0;
+        const int slot = nodes[p].child[1] == i ? 1 : (nodes[p].child[0] == i ? 0 : -1);
+        if (slot < 0) return 0;
+        low |= static_cast<uint64_t>(slot) << len;
+        i = p;
+    }
+    return 0;
+}
+
+// Inserts one node's key (one per element, any number at once: a CAS claims each slot). The
+// table is at most half full, so a free slot is near. Returns false for key 0 or a key that is
+// already there (two nodes on one path: a broken tree).
+GROVE_HD bool binder_insert(BkSlot* slots, uint32_t mask, int32_t shift, uint64_t key, int32_t node) {
+    if (key == 0) return false;
     uint32_t i = binder_slot_of(key, shift);
-    while (slots[i].key != 0) i = (i + 1) & mask;
-    slots[i].key = key;
-    slots[i].node = node;
+    for (uint32_t probes = 0; probes <= mask; ++probes, i = (i + 1) & mask) {
+#if GROVE_ON_DEVICE
+        ::cuda::atomic_ref<unsigned long long, ::cuda::thread_scope_device> k(
+            *reinterpret_cast<unsigned long long*>(&slots[i].key));
+        unsigned long long expected = 0;
+        if (k.compare_exchange_strong(expected, key, ::cuda::memory_order_relaxed)) {
+#else
+        std::atomic_ref<uint64_t> k(slots[i].key);
+        uint64_t expected = 0;
+        if (k.compare_exchange_strong(expected, key, std::memory_order_relaxed)) {
+#endif
+            slots[i].node = node;  // read only after the build completes
+            return true;
+        }
+        if (expected == key) return false;
+    }
+    return false;
+}
+
+// build_backtrack_keys's per-node step: a node on a consistent path from the root goes into the
+// table, after checking that its inner children link back to it (so every node reachable from
+// the root is on such a path, by induction); others (the unused slot of a fused build) are
+// skipped. Returns false for a broken tree: a root that is not one, a child whose parent link
+// points elsewhere, a path deeper than the keys hold, or a full table.
+GROVE_HD bool binder_key_step(const BvhNode* nodes, int32_t node_count, BkSlot* slots, uint32_t mask, int32_t shift,
+                              int32_t i) {
+    const uint64_t key = binder_key_of(nodes, node_count, i);
+    if (key == 0) return i != 0;
+    for (int s = 0; s < 2; ++s) {
+        const int32_t c = nodes[i].child[s];
+        if (is_leaf_ref(c)) continue;
+        if (c <= 0 || c >= node_count || nodes[c].parent < 0 || parent_index(nodes[c].parent) != i) return false;
+    }
+    return binder_insert(slots, mask, shift, key, i);
+}
+
+// The table's size for a tree: a power of two at least twice the node count.
+GROVE_HD int binder_table_bits(int64_t node_count) {
+    int bits = 1;
+    while ((int64_t{1} << bits) < 2 * node_count) ++bits;
+    return bits;
 }
 
 struct BinderFlag {

@@ -1,4 +1,5 @@
 // BVH statistics, the structural validator, config parsing and mesh checks.
+#include <atomic>
 #include <string>
 #include <vector>
 
@@ -7,6 +8,7 @@
 #include "src/core/karras.hpp"
 #include "src/core/lbvh.hpp"
 #include "src/core/stackless_binder.hpp"
+#include "src/cpu/parallel.hpp"
 
 namespace grove {
 
@@ -173,26 +175,18 @@ HostBacktrackKeys build_backtrack_keys(const BvhView& b) {
     if (afra_edges_needed(b.depth) > binder_max_edges)
         throw Error("BVH depth " + std::to_string(b.depth) + " exceeds stackless_binder's limit of " +
                     std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra");
-    int bits = 1;  // at least twice the node count, so a probe soon meets an empty slot
-    while ((uint64_t{1} << bits) < 2 * static_cast<uint64_t>(b.node_count)) ++bits;
+    const int bits = binder_table_bits(b.node_count);
     out.slots.assign(size_t{1} << bits, BkSlot{});
     out.shift = 64 - bits;
     const uint32_t mask = static_cast<uint32_t>(out.slots.size() - 1);
-    std::vector<std::pair<int32_t, uint64_t>> stack{{0, 1}};
-    int64_t inserted = 0;
-    while (!stack.empty()) {
-        const auto [node, key] = stack.back();
-        stack.pop_back();
-        if (++inserted > b.node_count) throw Error("build_backtrack_keys: a node is reached twice");
-        binder_insert(out.slots.data(), mask, out.shift, key, node);
-        for (int s = 0; s < 2; ++s) {
-            const int32_t c = b.nodes[node].child[s];
-            if (is_leaf_ref(c)) continue;
-            if (c <= 0 || c >= b.node_count) throw Error("build_backtrack_keys: child index out of range");
-            if (key >> 63) throw Error("build_backtrack_keys: the tree is deeper than its depth field says");
-            stack.push_back({c, 2 * key + static_cast<uint64_t>(s)});
-        }
-    }
+    // The per-node step the device runs (attach_backtrack_keys): climb, then insert.
+    std::atomic<bool> bad{false};
+    cpu::for_each_index(b.node_count, [&](int64_t i) {
+        const int32_t node = static_cast<int32_t>(i);
+        if (!binder_key_step(b.nodes, b.node_count, out.slots.data(), mask, out.shift, node)) bad = true;
+    });
+    if (bad)
+        throw Error("build_backtrack_keys: a parent link is broken, or the tree is deeper than its depth field says");
     return out;
 }
 

@@ -4,8 +4,8 @@
 #include <string>
 #include <vector>
 
-#include "grove/cpu.hpp"
 #include "grove/error.hpp"
+#include "src/core/stackless_binder.hpp"
 #include "src/cuda/common.cuh"
 
 namespace grove::cuda {
@@ -162,18 +162,34 @@ void DeviceBvh::upload(const HostBvh& h) {
 void attach_backtrack_keys(DeviceBvh& bvh, cudaStream_t stream) {
     if (bvh.node_count <= 0) throw Error("attach_backtrack_keys: the tree has no nodes");
     bvh.key_slot_count = 0;
-    std::vector<BvhNode> nodes(bvh.node_count);
-    GROVE_CUDA_CHECK(cudaMemcpyAsync(nodes.data(), bvh.nodes.data(), sizeof(BvhNode) * nodes.size(),
-                                     cudaMemcpyDeviceToHost, stream));
+    if (bvh.depth <= 0) throw Error("attach_backtrack_keys: the tree's depth is unset");
+    if (afra_edges_needed(bvh.depth) > binder_max_edges)
+        throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds stackless_binder's limit of " +
+                    std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra");
+    // The host's per-node step (build_backtrack_keys), one thread per node.
+    const int bits = binder_table_bits(bvh.node_count);
+    const size_t slots = size_t{1} << bits;
+    bvh.key_slots.reserve(sizeof(BkSlot) * slots + sizeof(int));
+    BkSlot* table = bvh.key_slots.as<BkSlot>();
+    int* bad = reinterpret_cast<int*>(table + slots);
+    GROVE_CUDA_CHECK(cudaMemsetAsync(table, 0, sizeof(BkSlot) * slots + sizeof(int), stream));
+    const BvhNode* nodes = bvh.nodes.as<BvhNode>();
+    const int32_t n = bvh.node_count, shift = 64 - bits;
+    const uint32_t mask = static_cast<uint32_t>(slots - 1);
+    for_each_index(
+        n,
+        [=] __device__(int64_t i) {
+            const int32_t node = static_cast<int32_t>(i);
+            if (!binder_key_step(nodes, n, table, mask, shift, node)) atomicExch(bad, 1);
+        },
+        stream);
+    int h_bad = 0;
+    GROVE_CUDA_CHECK(cudaMemcpyAsync(&h_bad, bad, sizeof(int), cudaMemcpyDeviceToHost, stream));
     GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));
-    BvhView host{nodes.data(), nullptr, bvh.node_count, bvh.tri_count, bvh.depth};
-    const HostBacktrackKeys keys = build_backtrack_keys(host);
-    bvh.key_slots.reserve(sizeof(BkSlot) * keys.slots.size());
-    GROVE_CUDA_CHECK(cudaMemcpyAsync(bvh.key_slots.data(), keys.slots.data(), sizeof(BkSlot) * keys.slots.size(),
-                                     cudaMemcpyHostToDevice, stream));
-    GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));  // `keys` goes out of scope
-    bvh.key_slot_count = static_cast<uint32_t>(keys.slots.size());
-    bvh.key_shift = keys.shift;
+    if (h_bad)
+        throw Error("attach_backtrack_keys: a parent link is broken, or the tree is deeper than its depth field says");
+    bvh.key_slot_count = static_cast<uint32_t>(slots);
+    bvh.key_shift = shift;
 }
 
 double measure_copy_bandwidth(size_t bytes) {
