@@ -478,11 +478,18 @@ def fig_throughput(data: Data, out: Path, figures: list) -> None:
          figures)
 
 
-def best_grove_trace(data: Data, scene: str, ray_type: str, mode: str | None) -> dict | None:
+def on_device(cands: list, device: str | None) -> list:
+    """The candidates measured on the peer's card, where grove has any there."""
+    same = [r for r in cands if device and r["_device"] == device]
+    return same or cands
+
+
+def best_grove_trace(data: Data, scene: str, ray_type: str, mode: str | None,
+                     device: str | None = None) -> dict | None:
     cands = [r for r in data.grove_traces() if r["scene"] == scene and r["ray_type"] == ray_type
              and not r["mode"].endswith("+sorted")]
     same_mode = [r for r in cands if r["mode"] == mode]
-    cands = same_mode or cands
+    cands = on_device(same_mode or cands, device)
     # On the GPU where grove has GPU figures (the peers are GPU ones), and from the code of the
     # newest run that has the cell: older files may hold faster figures of code since changed
     # (the exact hit distance cost 6-10%), which would flatter grove. Every file of that commit
@@ -498,15 +505,17 @@ def best_grove_trace(data: Data, scene: str, ray_type: str, mode: str | None) ->
     return max(cands, key=lambda r: r["mrays_per_s"]["median"]) if cands else None
 
 
-def best_grove_build(data: Data, scene: str) -> dict | None:
-    cands = [r for r in data.grove_builds() if r["scene"] == scene]
+def best_grove_build(data: Data, scene: str, device: str | None = None) -> dict | None:
+    # The fastest build on the peer's card where grove has one there, else on any.
+    cands = on_device([r for r in data.grove_builds() if r["scene"] == scene], device)
     return min(cands, key=lambda r: r["total_ms"]["median"]) if cands else None
 
 
 def fig_peers(data: Data, out: Path, figures: list) -> None:
     """Only the scenes (and ray types) that grove measured too: a peer figure alone compares nothing."""
-    ptr = [r for r in data.traces if "peer" in r and best_grove_trace(data, r["scene"], r["ray_type"], r.get("mode"))]
-    pbu = [r for r in data.builds if "peer" in r and best_grove_build(data, r["scene"])]
+    ptr = [r for r in data.traces
+           if "peer" in r and best_grove_trace(data, r["scene"], r["ray_type"], r.get("mode"), r["_device"])]
+    pbu = [r for r in data.builds if "peer" in r and best_grove_build(data, r["scene"], r["_device"])]
     if not ptr and not pbu:
         return
     panels = (1 if ptr else 0) + (1 if pbu else 0)
@@ -523,8 +532,8 @@ def fig_peers(data: Data, out: Path, figures: list) -> None:
             vals = [next((r["mrays_per_s"]["median"] for r in ptr if (r["scene"], r["ray_type"]) == g
                           and r["peer"] == peer), np.nan) for g in groups]
             ax.bar(x + (i - len(peers) / 2) * w, vals, w, label=peer)
-        best = [best_grove_trace(data, g[0], g[1], next(r.get("mode") for r in ptr if (r["scene"], r["ray_type"]) == g))
-                for g in groups]
+        first = {g: next(r for r in ptr if (r["scene"], r["ray_type"]) == g) for g in groups}
+        best = [best_grove_trace(data, g[0], g[1], first[g].get("mode"), first[g]["_device"]) for g in groups]
         vals = [b["mrays_per_s"]["median"] for b in best]
         err = np.array([ci_err(b["mrays_per_s"]) for b in best]).T
         bars = ax.bar(x + (len(peers) - len(peers) / 2) * w, vals, w, yerr=err, capsize=2, label="grove (best kernel)")
@@ -546,7 +555,7 @@ def fig_peers(data: Data, out: Path, figures: list) -> None:
             vals = [next((r["total_ms"]["median"] for r in pbu if r["scene"] == s and r["peer"] == peer), np.nan)
                     for s in scenes]
             ax.bar(x + (i - len(peers) / 2) * w, vals, w, label=peer)
-        best = [best_grove_build(data, s) for s in scenes]
+        best = [best_grove_build(data, s, next(r["_device"] for r in pbu if r["scene"] == s)) for s in scenes]
         vals = [b["total_ms"]["median"] for b in best]
         err = np.array([ci_err(b["total_ms"]) for b in best]).T
         ax.bar(x + (len(peers) - len(peers) / 2) * w, vals, w, yerr=err, capsize=2, label="grove (fastest build)")
@@ -558,7 +567,8 @@ def fig_peers(data: Data, out: Path, figures: list) -> None:
     save(fig, out, "peers.png",
          "grove next to the peer records of the inputs, on the scenes both measured (the peers' own protocol; see "
          "the peers table): traversal Mrays/s of grove's fastest kernel in the newest commit's results files that have the "
-         "scene and ray type, in the peer's mode where it names one, and grove's fastest build of any file.", figures)
+         "scene and ray type, in the peer's mode where it names one, and grove's fastest build; both on the peer's card "
+         "where grove measured the scene there, else on any.", figures)
 
 
 # ---- tables --------------------------------------------------------------------------------
@@ -729,14 +739,14 @@ def peers_table(data: Data) -> str:
     rows = []
     for r in data.traces:
         if "peer" in r:
-            b = best_grove_trace(data, r["scene"], r["ray_type"], r.get("mode"))
+            b = best_grove_trace(data, r["scene"], r["ray_type"], r.get("mode"), r["_device"])
             rows.append("<tr>" + "".join(td(c) for c in [r["peer"], r["scene"], r["ray_type"], r.get("mode", "")])
                         + td(fmt_num(r["mrays_per_s"]["median"]) + " Mrays/s", "num")
                         + td(f"{fmt_num(b['mrays_per_s']['median'])} Mrays/s ({b['kernel']}, {b['mode']})"
                              if b else "–", "num") + td(r.get("note", "")) + "</tr>")
     for r in data.builds:
         if "peer" in r:
-            b = best_grove_build(data, r["scene"])
+            b = best_grove_build(data, r["scene"], r["_device"])
             rows.append("<tr>" + "".join(td(c) for c in [r["peer"], r["scene"], "build", ""])
                         + td(fmt_num(r["total_ms"]["median"]) + " ms", "num")
                         + td(f"{fmt_num(b['total_ms']['median'])} ms ({config_label(config_of(b))})" if b else "–",
