@@ -182,7 +182,7 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
 // stackless_binder* up to 65 levels (64-bit path keys) and a refusal past.
 TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
     REQUIRE_GPU();
-    for (int levels : {66, 67, 130, 131, -66, -67, -130}) {  // negative: a comb (flags in both words)
+    for (int levels : {65, 66, 67, 130, 131, -65, -66, -67, -130}) {  // negative: a comb (flags in both words)
         const bool comb = levels < 0;
         levels = std::abs(levels);
         const Mesh m = generate_soup(comb ? 2 * (levels - 1) : levels, 40 + levels);
