@@ -75,30 +75,38 @@ struct AfraFlag {
     float t = 0.0f;
 };
 
-template <class Bits, int Cached = 2>
-struct AfraCursor {
-    Bits bits;
-    int32_t node = 0;  // the next node to visit
-    AfraFlag flag[Cached > 0 ? Cached : 1];
+// The cache itself, newest first (flag[k].node -1: empty); Afra's and Binder's cursors derive
+// from it with their own flag types.
+template <class Flag, int Cached>
+struct FlagCache {
+    static constexpr int size = Cached > 0 ? Cached : 1;
+    Flag flag[size];
 
     // Static indices only, so the entries stay in registers on the GPU.
-    GROVE_HD void cache(int32_t n, int32_t up, float t) {
+    GROVE_HD void put(const Flag& f) {
         if (Cached == 0) return;
 #if GROVE_ON_DEVICE
 #pragma unroll
 #endif
-        for (int k = (Cached > 0 ? Cached : 1) - 1; k > 0; --k) flag[k] = flag[k - 1];
-        flag[0] = {n, up, t};
+        for (int k = size - 1; k > 0; --k) flag[k] = flag[k - 1];
+        flag[0] = f;
     }
-    GROVE_HD AfraFlag take() {
-        const AfraFlag f = flag[0];
+    GROVE_HD Flag take() {
+        const Flag f = flag[0];
 #if GROVE_ON_DEVICE
 #pragma unroll
 #endif
-        for (int k = 0; k + 1 < (Cached > 0 ? Cached : 1); ++k) flag[k] = flag[k + 1];
-        flag[(Cached > 0 ? Cached : 1) - 1].node = -1;
+        for (int k = 0; k + 1 < size; ++k) flag[k] = flag[k + 1];
+        flag[size - 1].node = -1;
         return f;
     }
+};
+
+template <class Bits, int Cached = 2>
+struct AfraCursor : FlagCache<AfraFlag, Cached> {
+    Bits bits;
+    int32_t node = 0;  // the next node to visit
+    GROVE_HD void cache(int32_t n, int32_t up, float t) { this->put({n, up, t}); }
 };
 
 // A visited node's hit children, nearer first: the hit leaves go to leaf0, leaf1 (leaf refs are

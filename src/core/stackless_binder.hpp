@@ -127,29 +127,11 @@ struct BinderFlag {
 // The per-ray state: the bitstack, the current node and its key, and the newest pending
 // flags in registers (as AfraCursor's, without the parent links the climb needed).
 template <int Cached>
-struct BinderCursor {
+struct BinderCursor : FlagCache<BinderFlag, Cached> {
     BitStack64 bits;
     uint64_t key = 1;
     int32_t node = 0;
-    BinderFlag flag[Cached > 0 ? Cached : 1];
-
-    GROVE_HD void cache(int32_t n, float t) {
-        if (Cached == 0) return;
-#if GROVE_ON_DEVICE
-#pragma unroll
-#endif
-        for (int k = (Cached > 0 ? Cached : 1) - 1; k > 0; --k) flag[k] = flag[k - 1];
-        flag[0] = {n, t};
-    }
-    GROVE_HD BinderFlag take() {
-        const BinderFlag f = flag[0];
-#if GROVE_ON_DEVICE
-#pragma unroll
-#endif
-        for (int k = 0; k + 1 < (Cached > 0 ? Cached : 1); ++k) flag[k] = flag[k + 1];
-        flag[(Cached > 0 ? Cached : 1) - 1].node = -1;
-        return f;
-    }
+    GROVE_HD void cache(int32_t n, float t) { this->put({n, t}); }
 };
 
 // afra_visit with the key: tests c.node's children, hands back the hit leaves (nearer first)
