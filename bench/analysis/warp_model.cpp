@@ -5,20 +5,23 @@
 // whenever any of its lanes runs it, the most expensive lane setting the price. It compares
 //   - per-ray traversal with a warp-packet traversal (one shared stack, a child entered when any
 //     lane hits it), on 32x1 rows and 8x4 tiles of primary rays;
-//   - the stack traversal and Afra's bitstack traversal (flag caches of 2, 3, 4 entries), each
-//     as a step loop (leaves tested at the node that finds them) and in Aila & Laine's
+//   - the stack traversal, Afra's bitstack traversal (flag caches of 2, 3, 4 entries) and Binder
+//     & Keller's (4 entries, a key-table probe instead of the climb), each as a step loop (leaves tested at the node that finds them) and in Aila & Laine's
 //     while-while shape (inner nodes until every lane has leaves, then the leaves).
 // A model, not a measurement: it predicts ratios between shapes, for choosing what to run on a
 // GPU. Costs per unit: node visit 1, triangle --tri-cost, backtrack 0.5 (stack pop 0.3), node
-// load while climbing 0.6.
+// load while climbing (or table probe) 0.6. It prices loads, not their latency: a climb's loads
+// depend on each other, a probe is one.
 #include <CLI/CLI.hpp>
 #include <algorithm>
+#include <functional>
 #include <cstdio>
 #include <string>
 #include <vector>
 
 #include "grove/grove.hpp"
 #include "src/core/stackless_afra.hpp"
+#include "src/core/stackless_binder.hpp"
 
 using namespace grove;
 
@@ -28,7 +31,7 @@ struct Step {
     int tris = 0;        // triangles of the hit leaves tested at this visit
     bool back = false;   // nothing entered: a pop (stack) or a backtrack (Afra) follows
     bool pop = false;    // that is a stack pop
-    int back_loads = 0;  // node loads of that backtrack (Afra's climbs)
+    int back_loads = 0;  // loads of that backtrack (Afra's climbs, Binder's table probes)
 };
 using Steps = std::vector<Step>;
 
@@ -119,6 +122,33 @@ Steps record_afra(const HostBvh& b, const Ray& ray) {
             done = !afra_backtrack<false>(c, ln, bpre, ray.tmin, hit.t, up);
             st.back_loads = loads - before;
         }
+        out.push_back(st);
+        if (done) return out;
+    }
+}
+
+// Binder & Keller's variant: a backtrack past the flag cache reads the key table, not parents.
+template <int Cached>
+Steps record_binder(const HostBvh& b, const BacktrackKeys& keys, const Ray& ray) {
+    Steps out;
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    Hit hit = miss_hit(ray);
+    BinderCursor<Cached> c;
+    const DirectNodeLoader ln{b.nodes.data()};
+    const DirectTriLoader lt{b.tris.data()};
+    for (;;) {
+        int32_t l0, l1;
+        const bool entered = binder_visit(c, ln, bpre, ray.tmin, hit.t, l0, l1);
+        Step st;
+        st.back = !entered;
+        for (const int32_t l : {l0, l1})
+            if (l < 0) {
+                st.tris += leaf_count(l);
+                intersect_leaf<false>(l, lt, ray, tpre, hit);
+            }
+        bool done = false;
+        if (!entered) done = !binder_backtrack<false>(c, keys, hit.t, &st.back_loads);
         out.push_back(st);
         if (done) return out;
     }
@@ -261,6 +291,7 @@ int main(int argc, char** argv) {
         cfg.builder = parse_builder(builder);
         cfg.max_leaf_size = leaf;
         const HostBvh b = build_bvh_cpu(s.mesh.view(), cfg);
+        const HostBacktrackKeys keys = build_backtrack_keys(b.view());
         if (view < 0 || view >= static_cast<int>(s.views.size())) throw Error("no view " + std::to_string(view));
         const std::vector<Ray> primary =
             generate_primary_rays(make_camera(s.views[view], width, height, s.near_t, s.far_t));
@@ -337,12 +368,15 @@ int main(int argc, char** argv) {
             const std::vector<Ray>& rays = diff ? diffuse : ordered;
             struct Shape {
                 const char* name;
-                Steps (*rec)(const HostBvh&, const Ray&);
+                std::function<Steps(const HostBvh&, const Ray&)> rec;
             };
+            const BacktrackKeys kv = keys.view();
             const Shape shapes[] = {{"stack", [](const HostBvh& t, const Ray& r) { return record_stack(t, r); }},
                                     {"afra, 2-entry cache", record_afra<2>},
                                     {"afra, 3-entry cache", record_afra<3>},
-                                    {"afra, 4-entry cache", record_afra<4>}};
+                                    {"afra, 4-entry cache", record_afra<4>},
+                                    {"binder, 4-entry cache",
+                                     [kv](const HostBvh& t, const Ray& r) { return record_binder<4>(t, kv, r); }}};
             double stack_ww = 0;
             for (const Shape& sh : shapes) {
                 double step = 0, ww = 0, work = 0;

@@ -41,10 +41,12 @@ GROVE_HD BkSlot load_bk_slot(const BkSlot* p) {
 }
 
 // The node with this key, or -1 when the table lacks it (then the ray ends: a wrong table,
-// which the tests would catch, must not hang a kernel).
-GROVE_HD int32_t binder_find(const BacktrackKeys& t, uint64_t key) {
+// which the tests would catch, must not hang a kernel). `loads` counts the slots read (the
+// warp model's; null in the kernels).
+GROVE_HD int32_t binder_find(const BacktrackKeys& t, uint64_t key, int* loads = nullptr) {
     uint32_t i = binder_slot_of(key, t.shift);
     for (uint32_t probes = 0; probes <= t.mask; ++probes, i = (i + 1) & t.mask) {
+        if (loads) ++*loads;
         const BkSlot s = load_bk_slot(t.slots + i);
         if (s.key == key) return s.node;
         if (s.key == 0) return -1;
@@ -156,7 +158,8 @@ GROVE_HD bool binder_visit(BinderCursor<Cached>& c, const NodeLoader& load_node,
 // On to the newest pending node that the hit so far does not cull (cached flags carry their
 // entry distance; a table-found node is entered untested). False: the ray is done.
 template <bool AnyHit, int Cached>
-GROVE_HD bool binder_backtrack(BinderCursor<Cached>& c, const BacktrackKeys& keys, float hit_t) {
+GROVE_HD bool binder_backtrack(BinderCursor<Cached>& c, const BacktrackKeys& keys, float hit_t,
+                               int* loads = nullptr) {
     for (;;) {
         if (c.bits.empty()) return false;
         const bool cached = Cached > 0 && c.flag[0].node >= 0;  // the newest flag is the lowest set bit
@@ -168,7 +171,7 @@ GROVE_HD bool binder_backtrack(BinderCursor<Cached>& c, const BacktrackKeys& key
             c.node = f.node;
             return true;
         }
-        c.node = binder_find(keys, c.key);
+        c.node = binder_find(keys, c.key, loads);
         return c.node >= 0;
     }
 }
