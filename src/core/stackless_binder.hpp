@@ -17,12 +17,26 @@
 #include <cuda/atomic>
 #endif
 
+#include <string>
+
+#include "grove/error.hpp"
 #include "src/core/stackless_afra.hpp"
 
 namespace grove {
 
 // Inner-to-inner edges a 64-bit key can hold below the root's leading 1.
 constexpr int binder_max_edges = 63;
+
+// The host side's checks of a tree for the table (build_backtrack_keys, attach_backtrack_keys,
+// the kernels' launch), one message each.
+inline void check_binder_depth(int32_t depth, const char* who) {
+    if (afra_edges_needed(depth) > binder_max_edges)
+        throw Error("BVH depth " + std::to_string(depth) + " exceeds " + who + "'s limit of " +
+                    std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra");
+}
+inline void fail_broken_binder_tree(const char* who) {
+    throw Error(std::string(who) + ": a parent link is broken, or the tree is deeper than its depth field says");
+}
 
 GROVE_HD uint32_t binder_slot_of(uint64_t key, int32_t shift) {
     return static_cast<uint32_t>((key * 0x9E3779B97F4A7C15ull) >> shift);

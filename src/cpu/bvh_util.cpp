@@ -172,9 +172,7 @@ HostBacktrackKeys build_backtrack_keys(const BvhView& b) {
     check_view_depth(b);
     HostBacktrackKeys out;
     if (b.node_count < 1) return out;
-    if (afra_edges_needed(b.depth) > binder_max_edges)
-        throw Error("BVH depth " + std::to_string(b.depth) + " exceeds stackless_binder's limit of " +
-                    std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra");
+    check_binder_depth(b.depth, "stackless_binder");
     const int bits = binder_table_bits(b.node_count);
     out.slots.assign(size_t{1} << bits, BkSlot{});
     out.shift = 64 - bits;
@@ -185,8 +183,7 @@ HostBacktrackKeys build_backtrack_keys(const BvhView& b) {
         const int32_t node = static_cast<int32_t>(i);
         if (!binder_key_step(b.nodes, b.node_count, out.slots.data(), mask, out.shift, node)) bad = true;
     });
-    if (bad)
-        throw Error("build_backtrack_keys: a parent link is broken, or the tree is deeper than its depth field says");
+    if (bad) fail_broken_binder_tree("build_backtrack_keys");
     return out;
 }
 

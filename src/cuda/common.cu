@@ -163,9 +163,7 @@ void attach_backtrack_keys(DeviceBvh& bvh, cudaStream_t stream) {
     if (bvh.node_count <= 0) throw Error("attach_backtrack_keys: the tree has no nodes");
     bvh.key_slot_count = 0;
     if (bvh.depth <= 0) throw Error("attach_backtrack_keys: the tree's depth is unset");
-    if (afra_edges_needed(bvh.depth) > binder_max_edges)
-        throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds stackless_binder's limit of " +
-                    std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra");
+    check_binder_depth(bvh.depth, "stackless_binder");
     // The host's per-node step (build_backtrack_keys), one thread per node.
     const int bits = binder_table_bits(bvh.node_count);
     const size_t slots = size_t{1} << bits;
@@ -186,8 +184,7 @@ void attach_backtrack_keys(DeviceBvh& bvh, cudaStream_t stream) {
     int h_bad = 0;
     GROVE_CUDA_CHECK(cudaMemcpyAsync(&h_bad, bad, sizeof(int), cudaMemcpyDeviceToHost, stream));
     GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));
-    if (h_bad)
-        throw Error("attach_backtrack_keys: a parent link is broken, or the tree is deeper than its depth field says");
+    if (h_bad) fail_broken_binder_tree("attach_backtrack_keys");
     bvh.key_slot_count = static_cast<uint32_t>(slots);
     bvh.key_shift = shift;
 }

@@ -32,16 +32,22 @@ const KernelList& kernel_registry() {
 
 const char* default_kernel_name() { return kernel_registry().front().name; }
 
-bool kernel_needs_cwbvh(const std::string& kernel) {
+namespace {
+const KernelEntry* find_kernel(const std::string& name) {
     for (const auto& k : kernel_registry())
-        if (kernel == k.name) return k.needs_cwbvh;
-    return false;
+        if (name == k.name) return &k;
+    return nullptr;
+}
+}  // namespace
+
+bool kernel_needs_cwbvh(const std::string& kernel) {
+    const KernelEntry* e = find_kernel(kernel);
+    return e && e->needs_cwbvh;
 }
 
 bool kernel_needs_backtrack_keys(const std::string& kernel) {
-    for (const auto& k : kernel_registry())
-        if (kernel == k.name) return k.needs_keys;
-    return false;
+    const KernelEntry* e = find_kernel(kernel);
+    return e && e->needs_keys;
 }
 
 namespace {
@@ -137,14 +143,11 @@ std::vector<std::string> kernel_names() {
 
 TraceLaunch trace(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit, const std::string& kernel,
                   cudaStream_t stream) {
-    const auto& reg = kernel_registry();
-    const KernelEntry* e = nullptr;
     const std::string want = kernel.empty() ? std::string(default_kernel_name()) : kernel;
-    for (const auto& k : reg)
-        if (want == k.name) e = &k;
+    const KernelEntry* e = find_kernel(want);
     if (!e) {
         std::string names;
-        for (const auto& k : reg) names += std::string(" ") + k.name;
+        for (const auto& k : kernel_registry()) names += std::string(" ") + k.name;
         throw Error("unknown CUDA kernel '" + want + "' (available:" + names + ")");
     }
     check_view_depth(bvh);

@@ -34,13 +34,7 @@ namespace {
 constexpr unsigned kFull = warp::full_mask;
 constexpr int kFetchThreshold = warp::fetch_threshold;
 
-struct KParams {
-    BvhView bvh;
-    const Ray* rays;
-    Hit* hits;
-    int n;
-    int* counter;
-};
+using KParams = BinaryParams;
 
 // One thread per ray: the step loop, or the while-while shape.
 template <bool AnyHit, class Bits, bool WhileWhile, int Cached>
@@ -125,9 +119,7 @@ struct Shape {
 // The narrowest bitstack for the tree's depth.
 template <class S>
 TraceLaunch launch(const TraceArgs& a) {
-    const auto make = [&](int64_t off, int n, int* counter) {
-        return KParams{a.bvh, a.rays + off, a.hits + off, n, counter};
-    };
+    const auto make = binary_params(a);
     const int edges = afra_edges_needed(a.bvh.depth);
     if (edges <= BitStack64::capacity) return warp::launch_chunked<typename S::template Tag<BitStack64>>(a, make);
     if (edges <= BitStack128::capacity) return warp::launch_chunked<typename S::template Tag<BitStack128>>(a, make);

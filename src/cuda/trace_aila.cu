@@ -56,13 +56,7 @@ constexpr int kFetchThreshold = warp::fetch_threshold;
 constexpr int32_t kSentinel = 0x7fffffff;  // bottom of the stack / terminated
 constexpr int kStackEntries = traversal_stack_size + 1;  // + the sentinel slot
 
-struct KParams {
-    BvhView bvh;
-    const Ray* rays;
-    Hit* hits;
-    int n;
-    int* counter;
-};
+using KParams = BinaryParams;
 
 // Inner node: 0 <= ref < kSentinel (leaves are negative).
 __device__ __forceinline__ bool is_inner(int32_t ref) {
@@ -252,9 +246,7 @@ using KernelFn = void (*)(KParams);
 
 template <class Tag>
 TraceLaunch launch(const TraceArgs& a) {
-    return warp::launch_chunked<Tag>(a, [&](int64_t off, int n, int* counter) {
-        return KParams{a.bvh, a.rays + off, a.hits + off, n, counter};
-    });
+    return warp::launch_chunked<Tag>(a, binary_params(a));
 }
 
 struct WhileWhile {

@@ -24,13 +24,7 @@ constexpr unsigned kFull = warp::full_mask;
 constexpr int kFetchThreshold = warp::fetch_threshold;
 constexpr int kCached = 4;
 
-struct KParams {
-    BvhView bvh;
-    const Ray* rays;
-    Hit* hits;
-    int n;
-    int* counter;
-};
+using KParams = BinaryParams;
 
 template <bool AnyHit>
 __global__ void GROVE_TRACE_BOUNDS stackless_binder_kernel(KParams p) {
@@ -83,13 +77,8 @@ struct Tag {
 
 template <class T>
 TraceLaunch launch(const TraceArgs& a) {
-    if (afra_edges_needed(a.bvh.depth) > binder_max_edges)
-        throw Error("BVH depth " + std::to_string(a.bvh.depth) + " exceeds " + T::name + "'s limit of " +
-                    std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra_ww");
-    const auto make = [&](int64_t off, int n, int* counter) {
-        return KParams{a.bvh, a.rays + off, a.hits + off, n, counter};
-    };
-    return warp::launch_chunked<T>(a, make);
+    check_binder_depth(a.bvh.depth, T::name);
+    return warp::launch_chunked<T>(a, binary_params(a));
 }
 
 }  // namespace

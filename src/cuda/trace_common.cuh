@@ -36,6 +36,21 @@ struct KernelEntry {
     bool needs_keys = false;   // backtracks through bvh.keys (attach_backtrack_keys)
 };
 
+// The parameters of the binary-tree kernels that read no textures (Aila, Áfra, Binder), and the
+// chunk maker warp::launch_chunked takes for them.
+struct BinaryParams {
+    BvhView bvh;
+    const Ray* rays;
+    Hit* hits;
+    int n;
+    int* counter;
+};
+inline auto binary_params(const TraceArgs& a) {
+    return [&a](int64_t off, int n, int* counter) {
+        return BinaryParams{a.bvh, a.rays + off, a.hits + off, n, counter};
+    };
+}
+
 // Each kernel file has one function adding its kernels; trace.cu calls them all (explicit, so
 // a static link cannot drop a file). The first kernel added overall is the default.
 using KernelList = std::vector<KernelEntry>;
