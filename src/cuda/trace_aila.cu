@@ -9,6 +9,8 @@
 //                       batches of 32 rays from a global counter, speculative body.
 //   aila_dynamic_fetch  persistent + dynamic fetch: when fewer than kFetchThreshold lanes still
 //                       hold a ray, the empty lanes fetch new rays.
+//   aila_persistent_ww  persistent warps, plain while-while body (no speculation).
+//   aila_dynamic_fetch_ww  dynamic fetch between while-while passes, no speculation.
 //
 // All: nearest child first (entry distances from the shared test_children), both children
 // tested per step, the stack in local memory with a sentinel at the bottom.
@@ -146,6 +148,21 @@ __device__ __forceinline__ void speculative_iteration(int32_t& node, int32_t& le
 
 // ---- kernels ----
 
+// One pass of the while-while body for one lane (no warp operations): inner nodes until a
+// leaf (or the sentinel), then leaves until an inner node (or the sentinel).
+template <bool AnyHit, class NodeLoader, class TriLoader>
+__device__ __forceinline__ void while_while_pass(int32_t& node, int32_t* stack, int& sp, const NodeLoader& ln,
+                                                 const TriLoader& lt, RayState& s) {
+    while (is_inner(node)) inner_step(node, stack, sp, ln, s);
+    while (node < 0) {
+        if (intersect_leaf<AnyHit>(node, lt, s.ray, s.tpre, s.hit) && AnyHit) {
+            node = kSentinel;
+            break;
+        }
+        node = stack[sp--];
+    }
+}
+
 template <bool AnyHit>
 __global__ void GROVE_TRACE_BOUNDS aila_while_while_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
@@ -158,16 +175,7 @@ __global__ void GROVE_TRACE_BOUNDS aila_while_while_kernel(KParams p) {
         init_ray(s, load_ray(p.rays, i));
         int32_t node = 0;
         int sp = 0;
-        while (node != kSentinel) {
-            while (is_inner(node)) inner_step(node, stack, sp, ln, s);
-            while (node < 0) {
-                if (intersect_leaf<AnyHit>(node, lt, s.ray, s.tpre, s.hit) && AnyHit) {
-                    node = kSentinel;
-                    break;
-                }
-                node = stack[sp--];
-            }
-        }
+        while (node != kSentinel) while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
         store_hit(p.hits, i, s.hit);
     }
 }
@@ -240,6 +248,60 @@ __global__ void GROVE_TRACE_BOUNDS aila_dynamic_fetch_kernel(KParams p) {
     }
 }
 
+// Persistent warps with the plain while-while body: warp batches of 32 rays from the counter
+// (no block holds its SM slot for its slowest warp, no launch tail), no speculation.
+template <bool AnyHit>
+__global__ void GROVE_TRACE_BOUNDS aila_persistent_ww_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    int32_t stack[kStackEntries];
+    stack[0] = kSentinel;
+    for (;;) {
+        const int base = fetch_batch(p.counter);
+        if (base >= p.n) break;  // warp-uniform: base came from one shuffle
+        const int i = base + lane_id();
+        if (i < p.n) {
+            RayState s;
+            init_ray(s, load_ray(p.rays, i));
+            int32_t node = 0;
+            int sp = 0;
+            while (node != kSentinel) while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
+            store_hit(p.hits, i, s.hit);
+        }
+    }
+}
+
+// Dynamic fetch with the while-while body: between passes (the warp-uniform loop head, where
+// the lanes reconverge at the vote) the empty lanes refill once fewer than kFetchThreshold
+// lanes hold a ray. Inside a pass each lane runs alone, as in aila_while_while.
+template <bool AnyHit>
+__global__ void GROVE_TRACE_BOUNDS aila_dynamic_fetch_ww_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    int32_t stack[kStackEntries];
+    stack[0] = kSentinel;
+    RayState s{};
+    int ray_index = -1;  // the lane's ray, -1 = none
+    int32_t node = kSentinel;
+    int sp = 0;
+    bool exhausted = false;  // warp-uniform: the counter has passed n
+    for (;;) {
+        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
+            init_ray(s, load_ray(p.rays, ray_index));
+            node = 0;
+            sp = 0;
+        }
+        if (!__any_sync(kFull, ray_index >= 0)) break;
+        if (ray_index >= 0) {
+            while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
+            if (node == kSentinel) {
+                store_hit(p.hits, ray_index, s.hit);
+                ray_index = -1;
+            }
+        }
+    }
+}
+
 // ---- launchers ----
 
 using KernelFn = void (*)(KParams);
@@ -264,6 +326,16 @@ struct Persistent {
     static constexpr bool persistent = true;
     template <bool A> static constexpr KernelFn kernel = aila_persistent_kernel<A>;
 };
+struct PersistentWw {
+    static constexpr const char* name = "aila_persistent_ww";
+    static constexpr bool persistent = true;
+    template <bool A> static constexpr KernelFn kernel = aila_persistent_ww_kernel<A>;
+};
+struct DynamicFetchWw {
+    static constexpr const char* name = "aila_dynamic_fetch_ww";
+    static constexpr bool persistent = true;
+    template <bool A> static constexpr KernelFn kernel = aila_dynamic_fetch_ww_kernel<A>;
+};
 struct DynamicFetch {
     static constexpr const char* name = "aila_dynamic_fetch";
     static constexpr bool persistent = true;
@@ -277,6 +349,8 @@ void register_aila_kernels(KernelList& out) {
     out.push_back({Speculative::name, launch<Speculative>, true, false});
     out.push_back({Persistent::name, launch<Persistent>, true, false});
     out.push_back({DynamicFetch::name, launch<DynamicFetch>, true, false});
+    out.push_back({PersistentWw::name, launch<PersistentWw>, true, false});
+    out.push_back({DynamicFetchWw::name, launch<DynamicFetchWw>, true, false});
 }
 
 }  // namespace grove::cuda
