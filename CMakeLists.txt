@@ -76,6 +76,7 @@ target_include_directories(grove_core INTERFACE
 add_library(grove
   src/cpu/lbvh.cpp
   src/cpu/sah.cpp
+  src/cpu/sbvh.cpp
   src/cpu/bvh_util.cpp
   src/cpu/trace.cpp
   src/cpu/bvh4.cpp

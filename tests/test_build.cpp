@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <cstring>
+#include <random>
+
 #include "grove/grove.hpp"
 #include "tests/test_util.hpp"
 
@@ -26,12 +29,20 @@ void build_and_validate(const Mesh& m, BuildConfig cfg) {
     SCOPED_TRACE(std::string(to_string(cfg.builder)) + "/" + to_string(cfg.variant) + "/" +
                  std::to_string(cfg.morton_bits) + "/leaf" + std::to_string(cfg.max_leaf_size) + " n=" +
                  std::to_string(m.triangle_count()));
-    ASSERT_NO_THROW(validate_bvh(b.view(), m.view()));
+    const bool spatial = cfg.builder == Builder::sbvh;
+    ASSERT_NO_THROW(validate_bvh(b.view(), m.view(), spatial));
     EXPECT_GE(st.bvh.depth, 2);
     EXPECT_GT(st.bvh.sah_cost, 0.0);
     int64_t prims = 0;
     for (size_t k = 0; k < st.bvh.leaf_size_histogram.size(); ++k) prims += k * st.bvh.leaf_size_histogram[k];
-    EXPECT_EQ(prims, m.triangle_count());
+    if (spatial) {  // references: at least one per triangle, at most (1 + budget) per triangle
+        EXPECT_GE(prims, m.triangle_count());
+        EXPECT_LE(prims, static_cast<int64_t>((1.0 + cfg.sbvh_budget) * m.triangle_count()));
+        const HostCwbvh w = collapse_cwbvh(b.view());
+        ASSERT_NO_THROW(validate_cwbvh(w.view(), m.view(), true));
+    } else {
+        EXPECT_EQ(prims, m.triangle_count());
+    }
     for (size_t k = cfg.max_leaf_size + 1; k < st.bvh.leaf_size_histogram.size(); ++k)
         EXPECT_EQ(st.bvh.leaf_size_histogram[k], 0) << "leaf larger than max_leaf_size";
 }
@@ -52,7 +63,14 @@ std::vector<BuildConfig> all_configs() {
         c.builder = Builder::sah;
         c.max_leaf_size = leaf;
         out.push_back(c);
+        c.builder = Builder::sbvh;
+        out.push_back(c);
     }
+    BuildConfig tight;  // spatial splits everywhere the budget allows, and a small budget
+    tight.builder = Builder::sbvh;
+    tight.sbvh_alpha = 0.0f;
+    tight.sbvh_budget = 0.05f;
+    out.push_back(tight);
     return out;
 }
 
@@ -102,6 +120,57 @@ TEST(Build, SahIsBetterThanLbvh) {
     build_bvh_cpu(m.view(), l, &sl);
     build_bvh_cpu(m.view(), s, &ss);
     EXPECT_LT(ss.bvh.sah_cost, sl.bvh.sah_cost);
+}
+
+// Spatial splits lower the SAH cost of small triangles among a few that span the scene (as
+// walls among furniture), where object splits overlap; the same build twice gives the same
+// tree (the budget does not follow the task schedule).
+TEST(Build, SbvhSplitsLargeTriangles) {
+    Mesh m = generate_soup(4000, 7);
+    const Aabb mb = mesh_bounds(m.view());
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    auto point = [&] {
+        return Vec3{mb.lo.x + u(rng) * (mb.hi.x - mb.lo.x), mb.lo.y + u(rng) * (mb.hi.y - mb.lo.y),
+                    mb.lo.z + u(rng) * (mb.hi.z - mb.lo.z)};
+    };
+    for (int i = 0; i < 40; ++i) {
+        const uint32_t k = static_cast<uint32_t>(m.vertices.size());
+        m.vertices.insert(m.vertices.end(), {point(), point(), point()});
+        m.indices.insert(m.indices.end(), {k, k + 1, k + 2});
+    }
+    BuildConfig s, sb;
+    s.builder = Builder::sah;
+    sb.builder = Builder::sbvh;
+    BuildStats ss, st, st2;
+    build_bvh_cpu(m.view(), s, &ss);
+    const HostBvh b1 = build_bvh_cpu(m.view(), sb, &st), b2 = build_bvh_cpu(m.view(), sb, &st2);
+    EXPECT_LT(st.bvh.sah_cost, 0.85 * ss.bvh.sah_cost);  // 0.71 when written
+    EXPECT_GT(b1.tris.size(), static_cast<size_t>(m.triangle_count()));
+    ASSERT_EQ(b1.tris.size(), b2.tris.size());
+    ASSERT_EQ(b1.nodes.size(), b2.nodes.size());
+    EXPECT_EQ(0, std::memcmp(b1.nodes.data(), b2.nodes.data(), b1.nodes.size() * sizeof(BvhNode)));
+    ASSERT_NO_THROW(validate_bvh(b1.view(), m.view(), true));
+    // The exact-once validator refuses it, and a lost triangle is refused.
+    EXPECT_THROW(validate_bvh(b1.view(), m.view()), Error);
+    std::vector<int> refs(m.triangle_count(), 0);
+    for (const PackedTri& t : b1.tris) ++refs[t.prim];
+    HostBvh cut = b1;
+    for (BvhNode& n : cut.nodes)
+        for (int k = 0; k < 2; ++k)
+            if (is_leaf_ref(n.child[k]) && leaf_count(n.child[k]) >= 2) {
+                const int32_t first = leaf_first(n.child[k]), last = first + leaf_count(n.child[k]) - 1;
+                if (refs[cut.tris[last].prim] != 1 || cut.tris[first].prim == cut.tris[last].prim) continue;
+                cut.tris[last] = cut.tris[first];  // the last slot's triangle is in no leaf now
+                try {
+                    validate_bvh(cut.view(), m.view(), true);
+                    FAIL() << "a lost triangle was accepted";
+                } catch (const Error& e) {
+                    EXPECT_NE(std::string(e.what()).find("in no leaf"), std::string::npos) << e.what();
+                }
+                return;
+            }
+    FAIL() << "no leaf of two with a once-referenced triangle";
 }
 
 // The box tests (the GPU's one-FMA slab form most) rely on the leaf boxes' traversal slack:

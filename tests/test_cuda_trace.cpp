@@ -174,6 +174,15 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
             cuda::attach_cwbvh(ds);
             cuda::attach_backtrack_keys(ds);
             check_all_kernels(m, ds.view(), rays, ref, spec + " sah");
+            // And on the CPU's spatial-split tree (a triangle in several leaves).
+            BuildConfig sb;
+            sb.builder = Builder::sbvh;
+            sb.sbvh_alpha = 0.0f;
+            cuda::DeviceBvh dsb;
+            dsb.upload(build_bvh_cpu(m.view(), sb));
+            cuda::attach_cwbvh(dsb);
+            cuda::attach_backtrack_keys(dsb);
+            check_all_kernels(m, dsb.view(), rays, ref, spec + " sbvh");
         }
 }
 

@@ -50,13 +50,16 @@ TEST(Traverse, RandomScenesAgainstBruteForce) {
     for (uint32_t seed : {11u, 12u, 13u}) {
         const Mesh scenes[] = {generate_soup(3000, seed), generate_terrain(4000, seed), generate_hairball(3000, seed)};
         for (const Mesh& m : scenes) {
-            BuildConfig lbvh, fused, sah;
+            BuildConfig lbvh, fused, sah, sbvh;
             fused.variant = LbvhVariant::fused_apetrei;
             fused.max_leaf_size = 1;
             sah.builder = Builder::sah;
+            sbvh.builder = Builder::sbvh;
+            sbvh.sbvh_alpha = 0.0f;  // split wherever it pays, so that many triangles have parts
             check_against_brute_force(m, lbvh, 12000, seed);
             check_against_brute_force(m, fused, 4000, seed + 100);
             check_against_brute_force(m, sah, 4000, seed + 200);
+            check_against_brute_force(m, sbvh, 4000, seed + 300);
         }
     }
 }
@@ -330,7 +333,7 @@ TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
     int64_t hits = 0;
     for (const Hit& h : ref) hits += h.prim >= 0;
     EXPECT_GT(hits, n / 4);
-    for (Builder builder : {Builder::lbvh, Builder::sah}) {
+    for (Builder builder : {Builder::lbvh, Builder::sah, Builder::sbvh}) {
         BuildConfig cfg;
         cfg.builder = builder;
         const HostBvh bvh = build_bvh_cpu(m.view(), cfg);
@@ -351,9 +354,12 @@ TEST(Traverse, StandardSceneKernelsAgree) {
     if (!test::scenes_dir()) GTEST_SKIP() << "no standard scene folder";
     for (const char* name : {"conference", "sibenik"}) {
         const Scene s = load_scene(name);
-        BuildConfig lb, sah;
+        BuildConfig lb, sah, sbvh;
         sah.builder = Builder::sah;
-        const HostBvh b_l = build_bvh_cpu(s.mesh.view(), lb), b_s = build_bvh_cpu(s.mesh.view(), sah);
+        sbvh.builder = Builder::sbvh;
+        const HostBvh b_l = build_bvh_cpu(s.mesh.view(), lb), b_s = build_bvh_cpu(s.mesh.view(), sah),
+                      b_b = build_bvh_cpu(s.mesh.view(), sbvh);
+        ASSERT_NO_THROW(validate_bvh(b_b.view(), s.mesh.view(), true));
         for (int v = 0; v < 2; ++v) {
             const CameraFrame cam = make_camera(s.views[v], 128, 96, s.near_t, s.far_t);
             const std::vector<Ray> primary = generate_primary_rays(cam);
@@ -369,13 +375,13 @@ TEST(Traverse, StandardSceneKernelsAgree) {
                 const int64_t n = static_cast<int64_t>(rays.size());
                 std::vector<Hit> closest(n);
                 trace_cpu(b_l.view(), rays.data(), closest.data(), n, false, CpuKernel::stack);
-                for (const HostBvh* b : {&b_l, &b_s})
+                for (const HostBvh* b : {&b_l, &b_s, &b_b})
                     for (CpuKernel k :
                          {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
                           CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
                         CpuKernel::stackless_binder}) {
                         SCOPED_TRACE(std::string(name) + " view " + std::to_string(v) + " " + to_string(type) + " " +
-                                     to_string(k) + (b == &b_s ? " sah" : " lbvh"));
+                                     to_string(k) + (b == &b_s ? " sah" : (b == &b_b ? " sbvh" : " lbvh")));
                         std::vector<Hit> got(n), any(n);
                         trace_cpu(b->view(), rays.data(), got.data(), n, false, k);
                         EXPECT_TRUE(test::same_closest(s.mesh, rays, closest, got));

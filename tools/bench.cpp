@@ -252,9 +252,9 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
                             cfg.morton_bits = bits;
                             cfg.max_leaf_size = opt.leaf_size;
                             cfg.block_count = nb;
-                            if (cfg.builder == Builder::sah && (v != opt.variants.front() || bits != opt.key_bits.front() || nb != blocks.front()))
+                            if (is_cpu_builder(cfg.builder) && (v != opt.variants.front() || bits != opt.key_bits.front() || nb != blocks.front()))
                                 continue;
-                            if (cfg.builder == Builder::sah && gpu) continue;  // SAH is a CPU builder
+                            if (is_cpu_builder(cfg.builder) && gpu) continue;  // SAH and SBVH are CPU builders
                             progress(fmt::format("{}: build {} {} {}-bit blocks={} ({}+{} runs)", s.name, b, v, bits, nb,
                                                  opt.warmup, opt.repeat));
                             std::vector<std::vector<double>> stage_samples;
@@ -275,7 +275,7 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
                             for (size_t k = 0; k < stage_names.size(); ++k) stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
                             const Summary tot = summarize(totals);
                             out["build"].push_back({{"scene", s.name}, {"triangles", tris}, {"builder", b},
-                                                    {"variant", cfg.builder == Builder::sah ? "" : v},
+                                                    {"variant", is_cpu_builder(cfg.builder) ? "" : v},
                                                     {"key_bits", bits}, {"block_count", nb}, {"leaf_size", opt.leaf_size},
                                                     {"stages_ms", stages}, {"total_ms", to_json(tot)},
                                                     {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},

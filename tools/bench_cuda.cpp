@@ -53,7 +53,7 @@ public:
         }
         BuildConfig c = cfg;
         BuildStats st;
-        if (c.builder == Builder::sah) {
+        if (is_cpu_builder(c.builder)) {
             st = {};
             HostBvh h = build_bvh_cpu(s.mesh.view(), c, &st);
             bvh_.upload(h);

@@ -116,7 +116,7 @@ int main(int argc, char** argv) {
     info->add_option("scene", scene, "file, standard scene name or generator spec (default: embedded scene)");
 
     auto add_build_opts = [&](CLI::App* c) {
-        c->add_option("--builder", builder, "lbvh or sah")->check(CLI::IsMember({"lbvh", "sah"}));
+        c->add_option("--builder", builder, "lbvh, sah or sbvh (spatial splits)")->check(CLI::IsMember({"lbvh", "sah", "sbvh"}));
         c->add_option("--variant", variant, "LBVH variant: baseline, shared or fused")
             ->check(CLI::IsMember({"baseline", "shared", "fused"}));
         c->add_option("--bits", bits, "Morton key bits: 30 or 63")->check(CLI::IsMember({30, 63}));
@@ -206,7 +206,7 @@ int main(int argc, char** argv) {
             const Accel a(s.mesh, make_config(builder, variant, bits, leaf), dev);
             print_build(a, s.mesh.triangle_count());
             if (validate) {
-                validate_bvh(a.host_bvh().view(), s.mesh.view());
+                validate_bvh(a.host_bvh().view(), s.mesh.view(), builder == "sbvh");
                 fmt::print("validator    ok\n");
             }
             if (cwbvh) {  // the 8-wide collapse of the tree (on the host here)
@@ -217,7 +217,7 @@ int main(int argc, char** argv) {
                 fmt::print("cwbvh        {} nodes, depth {}, {} triangles, collapsed in {:.1f} ms (host)\n", w.nodes.size(),
                            w.depth, w.tris.size(), ms);
                 if (validate) {
-                    validate_cwbvh(w.view(), s.mesh.view());
+                    validate_cwbvh(w.view(), s.mesh.view(), builder == "sbvh");
                     fmt::print("cwbvh check  ok\n");
                 }
             }

@@ -125,7 +125,10 @@ struct BvhView {
     BacktrackKeys keys{};  // the stackless_binder kernels' table, when attached
 };
 
-enum class Builder { lbvh, sah };
+// lbvh: Karras 2012 (CPU or GPU); sah: binned SAH (CPU); sbvh: binned SAH with spatial splits,
+// Stich et al. 2009 (CPU; a triangle may lie in several leaves).
+enum class Builder { lbvh, sah, sbvh };
+GROVE_HD constexpr bool is_cpu_builder(Builder b) { return b != Builder::lbvh; }
 // LBVH stage-4 variants (GPU); the CPU backend implements `baseline` and `fused` semantics
 // with the same result.
 enum class LbvhVariant { baseline, shared_memory, fused_apetrei };
@@ -135,7 +138,9 @@ struct BuildConfig {
     LbvhVariant variant = LbvhVariant::baseline;
     int morton_bits = 30;     // 30 or 63
     int max_leaf_size = 4;    // 1..15
-    int sah_bins = 16;        // binned SAH only
+    int sah_bins = 16;        // binned SAH and SBVH object splits
+    float sbvh_alpha = 1e-5f; // SBVH: spatial splits where object-split children overlap by more than this x root area
+    float sbvh_budget = 1.0f; // SBVH: at most (1 + budget) x the triangles as references
     int block_count = 0;      // GPU grid size for the scaling study; 0 = fill the device
 };
 

@@ -16,10 +16,13 @@ HostBvh build_bvh_cpu(const MeshView& mesh, const BuildConfig& cfg = {}, BuildSt
 
 BvhStats compute_bvh_stats(const BvhView& bvh);
 
-// Throws grove::Error if the tree is not a valid BVH over `prim_count` triangles of `mesh`:
-// every primitive exactly once, every child box inside its parent's box and around its
-// triangles, parent pointers and split axes consistent, every node reached once.
-void validate_bvh(const BvhView& bvh, const MeshView& mesh);
+// Throws grove::Error if the tree is not a valid BVH over the triangles of `mesh`: every
+// primitive exactly once, every child box inside its parent's box and around its triangles,
+// parent pointers and split axes consistent, every node reached once. With spatial_splits
+// (Builder::sbvh) a primitive may lie in several leaves, each box holding a part of it: every
+// primitive at least once, each leaf box meeting its triangles, and the union of a
+// primitive's leaf boxes covering the triangle (at a grid of points on it).
+void validate_bvh(const BvhView& bvh, const MeshView& mesh, bool spatial_splits = false);
 
 // stack_bvh4: the stack traversal over a 4-wide collapse of the tree (HostBvh4), four child
 // boxes per SSE register; the same closest hits as `stack` but for ulp-level ties at box faces.
@@ -63,8 +66,10 @@ HostCwbvh collapse_cwbvh(const BvhView& bvh);
 void attach_cwbvh(HostBvh& bvh);
 // Throws grove::Error unless every primitive of `mesh` is in exactly one leaf slot, with the
 // mesh's vertices, every node is reached once, the depth is right and every quantized child
-// box contains its child's triangles.
-void validate_cwbvh(const CwbvhView& wide, const MeshView& mesh);
+// box contains its child's triangles. With spatial_splits (the collapse of a Builder::sbvh
+// tree): every primitive in at least one slot, and a leaf slot's box need only meet its
+// triangles (it holds parts of them).
+void validate_cwbvh(const CwbvhView& wide, const MeshView& mesh, bool spatial_splits = false);
 // The `ylitie_cwbvh` kernels on the CPU: the traversal bodies the GPU kernels run (nearest:
 // trace_cwbvh_nearest for closest hits; it refuses wide trees deeper than 28).
 void trace_cpu_cwbvh(const CwbvhView& wide, const Ray* rays, Hit* hits, int64_t n, bool any_hit, bool nearest = false);

@@ -165,6 +165,10 @@ GROVE_HD bool box_contains(Aabb outer, Aabb inner) {
     return inner.lo.x >= outer.lo.x && inner.lo.y >= outer.lo.y && inner.lo.z >= outer.lo.z &&
            inner.hi.x <= outer.hi.x && inner.hi.y <= outer.hi.y && inner.hi.z <= outer.hi.z;
 }
+GROVE_HD bool box_overlaps(Aabb a, Aabb b) {
+    return a.lo.x <= b.hi.x && b.lo.x <= a.hi.x && a.lo.y <= b.hi.y && b.lo.y <= a.hi.y && a.lo.z <= b.hi.z &&
+           b.lo.z <= a.hi.z;
+}
 // The largest coordinate magnitude of a box (0 for an empty or non-finite one).
 GROVE_HD float box_magnitude(Aabb b) {
     if (box_is_empty(b)) return 0.0f;
@@ -191,5 +195,6 @@ GROVE_HD float half_area(Aabb b) {
 }
 GROVE_HD int largest_axis(Vec3 d) { return (d.x >= d.y && d.x >= d.z) ? 0 : (d.y >= d.z ? 1 : 2); }
 GROVE_HD float get(Vec3 v, int axis) { return axis == 0 ? v.x : (axis == 1 ? v.y : v.z); }
+GROVE_HD float& at(Vec3& v, int axis) { return axis == 0 ? v.x : (axis == 1 ? v.y : v.z); }
 
 }  // namespace grove

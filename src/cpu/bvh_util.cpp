@@ -12,7 +12,13 @@
 
 namespace grove {
 
-const char* to_string(Builder b) { return b == Builder::sah ? "sah" : "lbvh"; }
+const char* to_string(Builder b) {
+    switch (b) {
+        case Builder::sah: return "sah";
+        case Builder::sbvh: return "sbvh";
+        default: return "lbvh";
+    }
+}
 const char* to_string(LbvhVariant v) {
     switch (v) {
         case LbvhVariant::shared_memory: return "shared";
@@ -23,7 +29,8 @@ const char* to_string(LbvhVariant v) {
 Builder parse_builder(const std::string& s) {
     if (s == "lbvh" || s == "lbvh_karras") return Builder::lbvh;
     if (s == "sah" || s == "binned_sah") return Builder::sah;
-    throw Error("unknown builder '" + s + "' (expected lbvh or sah)");
+    if (s == "sbvh" || s == "sbvh_stich") return Builder::sbvh;
+    throw Error("unknown builder '" + s + "' (expected lbvh, sah or sbvh)");
 }
 LbvhVariant parse_variant(const std::string& s) {
     if (s == "baseline" || s == "karras") return LbvhVariant::baseline;
@@ -45,6 +52,8 @@ void validate_config(const BuildConfig& c) {
         throw Error("max_leaf_size must be in 1.." + std::to_string(max_leaf_size_limit));
     if (c.sah_bins < 2 || c.sah_bins > 256) throw Error("sah_bins must be in 2..256");
     if (c.block_count < 0) throw Error("block_count must be >= 0");
+    if (!(c.sbvh_alpha >= 0.0f && c.sbvh_alpha <= 1.0f)) throw Error("sbvh_alpha must be in [0, 1]");
+    if (!(c.sbvh_budget >= 0.0f && c.sbvh_budget <= 16.0f)) throw Error("sbvh_budget must be in [0, 16]");
 }
 
 Aabb mesh_bounds(const MeshView& m) {
@@ -108,13 +117,14 @@ BvhStats compute_bvh_stats(const BvhView& b) {
     return s;
 }
 
-void validate_bvh(const BvhView& b, const MeshView& m) {
+void validate_bvh(const BvhView& b, const MeshView& m, bool spatial_splits) {
     auto fail = [](const std::string& msg) { throw Error("invalid BVH: " + msg); };
     if (b.node_count < 1) fail("no nodes");
-    if (b.tri_count != m.triangle_count)
+    if (spatial_splits ? b.tri_count < m.triangle_count : b.tri_count != m.triangle_count)
         fail("holds " + std::to_string(b.tri_count) + " triangles, the mesh has " + std::to_string(m.triangle_count));
     if (b.nodes[0].parent != -1) fail("the root's parent is not -1");
-    std::vector<uint8_t> node_seen(b.node_count, 0), slot_seen(b.tri_count, 0), prim_seen(b.tri_count, 0);
+    std::vector<uint8_t> node_seen(b.node_count, 0), slot_seen(b.tri_count, 0), prim_seen(m.triangle_count, 0);
+    std::vector<std::pair<int32_t, Aabb>> parts;  // spatial_splits: (prim, leaf box) per reference
     const bool one_leaf = single_leaf(b);
     std::vector<int32_t> stack{0};
     node_seen[0] = 1;
@@ -138,12 +148,21 @@ void validate_bvh(const BvhView& b, const MeshView& m) {
                     if (slot_seen[t]++) fail("triangle slot " + std::to_string(t) + " is in two leaves");
                     const PackedTri& pt = b.tris[t];
                     if (pt.prim < 0 || pt.prim >= m.triangle_count) fail("slot " + std::to_string(t) + ": bad prim id");
-                    if (prim_seen[pt.prim]++) fail("primitive " + std::to_string(pt.prim) + " appears twice");
+                    if (prim_seen[pt.prim]++ && !spatial_splits)
+                        fail("primitive " + std::to_string(pt.prim) + " appears twice");
+                    prim_seen[pt.prim] = 1;
                     Vec3 a, bb, c;
                     load_triangle(m, static_cast<uint32_t>(pt.prim), a, bb, c);
                     auto same = [](Vec3 p, Vec3 q) { return p.x == q.x && p.y == q.y && p.z == q.z; };
                     if (!same(a, pt.v0) || !same(bb, pt.v1) || !same(c, pt.v2))
                         fail("slot " + std::to_string(t) + ": vertices differ from the mesh");
+                    if (spatial_splits) {
+                        const Aabb tb = triangle_box(a, bb, c);
+                        if (!box_overlaps(cb, tb))
+                            fail(where + ": leaf box does not meet primitive " + std::to_string(pt.prim));
+                        parts.push_back({pt.prim, cb});
+                        continue;
+                    }
                     if (!box_contains(cb, triangle_box(a, bb, c)))
                         fail(where + ": leaf box does not contain primitive " + std::to_string(pt.prim));
                     // The least slack the box tests rely on (widen_for_traversal at scene scale 0).
@@ -166,6 +185,30 @@ void validate_bvh(const BvhView& b, const MeshView& m) {
     }
     for (int32_t t = 0; t < b.tri_count; ++t)
         if (!slot_seen[t]) fail("triangle slot " + std::to_string(t) + " is in no leaf");
+    if (!spatial_splits) return;
+    for (int64_t p = 0; p < m.triangle_count; ++p)
+        if (!prim_seen[p]) fail("primitive " + std::to_string(p) + " is in no leaf");
+    // Coverage: points of a barycentric grid on each triangle lie in one of its leaf boxes.
+    std::sort(parts.begin(), parts.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+    constexpr int grid = 6;
+    for (size_t i = 0; i < parts.size();) {
+        size_t j = i;
+        while (j < parts.size() && parts[j].first == parts[i].first) ++j;
+        Vec3 a, bb, c;
+        load_triangle(m, static_cast<uint32_t>(parts[i].first), a, bb, c);
+        for (int u = 0; u <= grid; ++u)
+            for (int v = 0; u + v <= grid; ++v) {
+                const float fu = static_cast<float>(u) / grid, fv = static_cast<float>(v) / grid;
+                const Vec3 q = a + (bb - a) * fu + (c - a) * fv;
+                bool in = false;
+                for (size_t k = i; k < j && !in; ++k) in = box_contains(parts[k].second, Aabb{q, q});
+                if (!in)
+                    fail("primitive " + std::to_string(parts[i].first) +
+                         ": its leaf boxes do not cover the triangle (point " + std::to_string(u) + "," +
+                         std::to_string(v) + " of the grid)");
+            }
+        i = j;
+    }
 }
 
 HostBacktrackKeys build_backtrack_keys(const BvhView& b) {

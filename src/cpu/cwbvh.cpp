@@ -24,7 +24,14 @@ struct Checker {
     const CwbvhView& w;
     const MeshView& mesh;
     std::vector<uint8_t> node_seen, tri_seen, prim_seen;
+    bool spatial_splits = false;  // a slot holds parts of its triangles (validate_cwbvh)
     int max_depth = 0;
+    // spatial_splits: per leaf-slot triangle, the region a ray reaches it through (its slot's
+    // quantized box within every ancestor's), exact in double.
+    struct Reach {
+        double lo[3], hi[3];
+    };
+    std::vector<std::pair<int32_t, Reach>> parts;
 
     static bool same(Vec3 a, Vec3 b) { return a.x == b.x && a.y == b.y && a.z == b.z; }
 
@@ -32,7 +39,7 @@ struct Checker {
         throw Error("invalid CWBVH at node " + std::to_string(node) + ": " + what);
     }
 
-    Aabb visit(uint32_t me, int depth) {
+    Aabb visit(uint32_t me, int depth, const Reach& reach) {
         if (me >= static_cast<uint32_t>(w.node_count)) fail(me, "node index out of range");
         if (node_seen[me]++) fail(me, "node reached twice");
         max_depth = std::max(max_depth, depth);
@@ -52,10 +59,16 @@ struct Checker {
                 if (is_inner) fail(me, "imask names an empty slot");
                 continue;
             }
+            Reach slot = reach;  // the slot's quantized box (exact, in double) within the ancestors'
+            for (int a = 0; a < 3; ++a) {
+                const double step = std::ldexp(1.0, int(ex[a]) - 127);
+                slot.lo[a] = std::max(slot.lo[a], double(p[a]) + qlo[a][s] * step);
+                slot.hi[a] = std::min(slot.hi[a], double(p[a]) + qhi[a][s] * step);
+            }
             Aabb c;
             if (is_inner) {
                 if (meta != ((1u << 5) | (24u + s))) fail(me, "inner slot " + std::to_string(s) + " has a wrong meta");
-                c = visit(n.child_base + inner++, depth + 1);
+                c = visit(n.child_base + inner++, depth + 1, slot);
             } else {
                 const uint32_t off = meta & 0x1Fu, unary = meta >> 5;
                 if (unary != 1 && unary != 3 && unary != 7) fail(me, "leaf slot with a bad triangle count");
@@ -70,16 +83,20 @@ struct Checker {
                     if (tri_seen[t]++) fail(me, "triangle " + std::to_string(t) + " referenced twice");
                     const PackedTri& pt = w.tris[t];
                     if (pt.prim < 0 || pt.prim >= mesh.triangle_count) fail(me, "primitive index out of range");
-                    if (prim_seen[pt.prim]++) fail(me, "primitive " + std::to_string(pt.prim) + " appears twice");
+                    if (prim_seen[pt.prim]++ && !spatial_splits)
+                        fail(me, "primitive " + std::to_string(pt.prim) + " appears twice");
+                    prim_seen[pt.prim] = 1;
                     Vec3 a, b, cc;
                     load_triangle(mesh, static_cast<uint32_t>(pt.prim), a, b, cc);
                     if (!same(a, pt.v0) || !same(b, pt.v1) || !same(cc, pt.v2))
                         fail(me, "triangle " + std::to_string(t) + " differs from its mesh primitive");
                     c = merge(merge(merge(c, pt.v0), pt.v1), pt.v2);
+                    if (spatial_splits) parts.push_back({pt.prim, slot});
                 }
             }
-            // The quantized box (exact, in double) must contain the child's contents.
-            for (int a = 0; a < 3; ++a) {
+            // The quantized box (exact, in double) must contain the child's contents. A slot of
+            // a spatial-split tree holds parts of triangles: coverage() checks those instead.
+            for (int a = 0; a < 3 && !spatial_splits; ++a) {
                 const double step = std::ldexp(1.0, int(ex[a]) - 127);
                 const double lo = double(p[a]) + qlo[a][s] * step, hi = double(p[a]) + qhi[a][s] * step;
                 if (lo > get(c.lo, a) || hi < get(c.hi, a))
@@ -88,6 +105,32 @@ struct Checker {
             box = merge(merge(box, c.lo), c.hi);
         }
         return box;
+    }
+
+    // Points of a barycentric grid on each triangle lie in the reach of one of its slots.
+    void coverage() {
+        std::sort(parts.begin(), parts.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+        constexpr int grid = 6;
+        for (size_t i = 0; i < parts.size();) {
+            size_t j = i;
+            while (j < parts.size() && parts[j].first == parts[i].first) ++j;
+            Vec3 a, b, c;
+            load_triangle(mesh, static_cast<uint32_t>(parts[i].first), a, b, c);
+            for (int u = 0; u <= grid; ++u)
+                for (int v = 0; u + v <= grid; ++v) {
+                    const Vec3 q = a + (b - a) * (float(u) / grid) + (c - a) * (float(v) / grid);
+                    bool in = false;
+                    for (size_t k = i; k < j && !in; ++k) {
+                        const Reach& r = parts[k].second;
+                        in = true;
+                        for (int ax = 0; ax < 3; ++ax) in = in && r.lo[ax] <= get(q, ax) && get(q, ax) <= r.hi[ax];
+                    }
+                    if (!in)
+                        throw Error("invalid CWBVH: primitive " + std::to_string(parts[i].first) +
+                                    ": its leaf slots do not cover the triangle");
+                }
+            i = j;
+        }
     }
 };
 
@@ -159,14 +202,18 @@ HostCwbvh collapse_cwbvh(const BvhView& b) {
 
 void attach_cwbvh(HostBvh& bvh) { bvh.wide = collapse_cwbvh(bvh.view()); }
 
-void validate_cwbvh(const CwbvhView& w, const MeshView& mesh) {
+void validate_cwbvh(const CwbvhView& w, const MeshView& mesh, bool spatial_splits) {
     if (w.node_count <= 0 || !w.nodes) throw Error("invalid CWBVH: no nodes");
-    if (w.tri_count != mesh.triangle_count)
+    if (spatial_splits ? w.tri_count < mesh.triangle_count : w.tri_count != mesh.triangle_count)
         throw Error("invalid CWBVH: " + std::to_string(w.tri_count) + " triangles for a mesh of " +
                     std::to_string(mesh.triangle_count));
     Checker c{w, mesh, std::vector<uint8_t>(w.node_count), std::vector<uint8_t>(w.tri_count),
-              std::vector<uint8_t>(mesh.triangle_count)};
-    c.visit(0, 1);
+              std::vector<uint8_t>(mesh.triangle_count), spatial_splits};
+    const double inf = INFINITY;
+    c.visit(0, 1, {{-inf, -inf, -inf}, {inf, inf, inf}});
+    if (spatial_splits) c.coverage();
+    for (int64_t i = 0; i < mesh.triangle_count; ++i)
+        if (!c.prim_seen[i]) throw Error("invalid CWBVH: primitive " + std::to_string(i) + " is in no leaf");
     for (int32_t i = 0; i < w.node_count; ++i)
         if (!c.node_seen[i]) throw Error("invalid CWBVH: node " + std::to_string(i) + " is unreachable");
     for (int32_t i = 0; i < w.tri_count; ++i)

@@ -124,7 +124,9 @@ HostBvh build_lbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats*
 HostBvh build_bvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats) {
     validate_config(cfg);
     validate_mesh(mesh, "mesh");
-    HostBvh bvh = cfg.builder == Builder::sah ? build_sah_cpu(mesh, cfg, stats) : build_lbvh_cpu(mesh, cfg, stats);
+    HostBvh bvh = cfg.builder == Builder::sah    ? build_sah_cpu(mesh, cfg, stats)
+                  : cfg.builder == Builder::sbvh ? build_sbvh_cpu(mesh, cfg, stats)
+                                                 : build_lbvh_cpu(mesh, cfg, stats);
     const BvhStats s = compute_bvh_stats(bvh.view());
     bvh.depth = s.depth;
     if (stats) stats->bvh = s;

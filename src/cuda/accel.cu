@@ -15,8 +15,8 @@ struct CudaAccel final : Accel::Impl {
     mutable std::mutex wide_mutex;  // bvh.wide is attached on first use of a CWBVH kernel
 
     CudaAccel(const Mesh& m, const BuildConfig& cfg) : mesh(m.view()) {
-        if (cfg.builder == Builder::sah) {
-            // SAH is a CPU builder: build there, then upload.
+        if (is_cpu_builder(cfg.builder)) {
+            // SAH and SBVH are CPU builders: build there, then upload.
             HostBvh h = build_bvh_cpu(m.view(), cfg, &stats);
             bvh.upload(h);
         } else {
