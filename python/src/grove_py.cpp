@@ -1119,7 +1119,7 @@ NB_MODULE(_grove, m) {
             [](const PyBvh& b) {
                 nb::gil_scoped_release unlock;
                 const HostBvh h = b.host_copy();
-                validate_bvh(h.view(), b.mesh->mesh.view());
+                validate_bvh(h.view(), b.mesh->mesh.view(), b.cfg.builder == Builder::sbvh);
             },
             "Runs grove's structural validator; raises GroveError if the tree is broken.")
         .def("_trace_split", &trace_split, "origins"_a.none(), "directions"_a.none(), "tmin_array"_a.none(), "tmin"_a.none(),
