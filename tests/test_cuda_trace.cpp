@@ -355,6 +355,10 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
     test_resolution(w, h, spp);
     // GROVE_TEST_SCENES=a,b,c: only those (a device call too short for all of them).
     const char* only = std::getenv("GROVE_TEST_SCENES");
+    // GROVE_TEST_TREE=sah or sbvh: the kernels trace that CPU-built tree instead of the GPU LBVH
+    // (the reference stays the CPU's LBVH).
+    const char* tree = std::getenv("GROVE_TEST_TREE");
+    const std::string tree_name = tree ? tree : "lbvh";
     for (const auto& name : standard_scene_names()) {
         if (name == "san_miguel" && !std::getenv("GROVE_TEST_BIG")) continue;
         if (only && ("," + std::string(only) + ",").find("," + name + ",") == std::string::npos) continue;
@@ -363,7 +367,15 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
         cuda::DeviceMesh dm(s.mesh.view());
         cuda::BuildWorkspace ws;
         cuda::DeviceBvh d;
-        cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+        if (tree_name == "lbvh") {
+            cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+        } else {
+            BuildConfig c;
+            c.builder = parse_builder(tree_name);
+            const HostBvh h = build_bvh_cpu(s.mesh.view(), c);
+            ASSERT_NO_THROW(validate_bvh(h.view(), s.mesh.view(), c.builder == Builder::sbvh));
+            d.upload(h);
+        }
         cuda::attach_cwbvh(d);
         cuda::attach_backtrack_keys(d);
         for (size_t v = 0; v < s.views.size(); ++v) {
@@ -382,7 +394,8 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
                 check_all_kernels(s.mesh, d.view(), rays, ref, name + "/" + s.views[v].name + "/" + to_string(t));
             }
             // Progress, so that a run cut off by a time limit says how far it got.
-            std::printf("[ checked  ] %s/%s at %dx%d x %d\n", name.c_str(), s.views[v].name.c_str(), w, h, spp);
+            std::printf("[ checked  ] %s/%s at %dx%d x %d (%s tree)\n", name.c_str(), s.views[v].name.c_str(), w, h, spp,
+                        tree_name.c_str());
             std::fflush(stdout);
         }
     }
