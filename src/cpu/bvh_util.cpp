@@ -8,6 +8,7 @@
 #include "src/core/karras.hpp"
 #include "src/core/lbvh.hpp"
 #include "src/core/stackless_binder.hpp"
+#include "src/cpu/coverage.hpp"
 #include "src/cpu/parallel.hpp"
 
 namespace grove {
@@ -189,26 +190,8 @@ void validate_bvh(const BvhView& b, const MeshView& m, bool spatial_splits) {
     for (int64_t p = 0; p < m.triangle_count; ++p)
         if (!prim_seen[p]) fail("primitive " + std::to_string(p) + " is in no leaf");
     // Coverage: points of a barycentric grid on each triangle lie in one of its leaf boxes.
-    std::sort(parts.begin(), parts.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
-    constexpr int grid = 6;
-    for (size_t i = 0; i < parts.size();) {
-        size_t j = i;
-        while (j < parts.size() && parts[j].first == parts[i].first) ++j;
-        Vec3 a, bb, c;
-        load_triangle(m, static_cast<uint32_t>(parts[i].first), a, bb, c);
-        for (int u = 0; u <= grid; ++u)
-            for (int v = 0; u + v <= grid; ++v) {
-                const float fu = static_cast<float>(u) / grid, fv = static_cast<float>(v) / grid;
-                const Vec3 q = a + (bb - a) * fu + (c - a) * fv;
-                bool in = false;
-                for (size_t k = i; k < j && !in; ++k) in = box_contains(parts[k].second, Aabb{q, q});
-                if (!in)
-                    fail("primitive " + std::to_string(parts[i].first) +
-                         ": its leaf boxes do not cover the triangle (point " + std::to_string(u) + "," +
-                         std::to_string(v) + " of the grid)");
-            }
-        i = j;
-    }
+    cpu::check_coverage(
+        parts, m, [](const Aabb& box, Vec3 q) { return box_contains(box, Aabb{q, q}); }, "invalid BVH");
 }
 
 HostBacktrackKeys build_backtrack_keys(const BvhView& b) {

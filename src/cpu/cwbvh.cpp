@@ -14,6 +14,7 @@
 #include "grove/error.hpp"
 #include "src/core/cwbvh_build.hpp"
 #include "src/core/lbvh.hpp"
+#include "src/cpu/coverage.hpp"
 #include "src/cpu/parallel.hpp"
 
 namespace grove {
@@ -109,28 +110,14 @@ struct Checker {
 
     // Points of a barycentric grid on each triangle lie in the reach of one of its slots.
     void coverage() {
-        std::sort(parts.begin(), parts.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
-        constexpr int grid = 6;
-        for (size_t i = 0; i < parts.size();) {
-            size_t j = i;
-            while (j < parts.size() && parts[j].first == parts[i].first) ++j;
-            Vec3 a, b, c;
-            load_triangle(mesh, static_cast<uint32_t>(parts[i].first), a, b, c);
-            for (int u = 0; u <= grid; ++u)
-                for (int v = 0; u + v <= grid; ++v) {
-                    const Vec3 q = a + (b - a) * (float(u) / grid) + (c - a) * (float(v) / grid);
-                    bool in = false;
-                    for (size_t k = i; k < j && !in; ++k) {
-                        const Reach& r = parts[k].second;
-                        in = true;
-                        for (int ax = 0; ax < 3; ++ax) in = in && r.lo[ax] <= get(q, ax) && get(q, ax) <= r.hi[ax];
-                    }
-                    if (!in)
-                        throw Error("invalid CWBVH: primitive " + std::to_string(parts[i].first) +
-                                    ": its leaf slots do not cover the triangle");
-                }
-            i = j;
-        }
+        cpu::check_coverage(
+            parts, mesh,
+            [](const Reach& r, Vec3 q) {
+                for (int ax = 0; ax < 3; ++ax)
+                    if (!(r.lo[ax] <= get(q, ax) && get(q, ax) <= r.hi[ax])) return false;
+                return true;
+            },
+            "invalid CWBVH");
     }
 };
 
@@ -208,7 +195,7 @@ void validate_cwbvh(const CwbvhView& w, const MeshView& mesh, bool spatial_split
         throw Error("invalid CWBVH: " + std::to_string(w.tri_count) + " triangles for a mesh of " +
                     std::to_string(mesh.triangle_count));
     Checker c{w, mesh, std::vector<uint8_t>(w.node_count), std::vector<uint8_t>(w.tri_count),
-              std::vector<uint8_t>(mesh.triangle_count), spatial_splits};
+              std::vector<uint8_t>(mesh.triangle_count), spatial_splits, 0, {}};
     const double inf = INFINITY;
     c.visit(0, 1, {{-inf, -inf, -inf}, {inf, inf, inf}});
     if (spatial_splits) c.coverage();

@@ -9,6 +9,7 @@
 #include "src/core/lbvh.hpp"
 #include "src/cpu/lbvh_cpu.hpp"
 #include "src/cpu/parallel.hpp"
+#include "src/cpu/sah_bins.hpp"
 #include "src/cpu/timer.hpp"
 
 namespace grove {
@@ -28,22 +29,8 @@ struct PrimRef {
     uint32_t prim;
 };
 
-struct Bin {
-    Aabb box;
-    int32_t count;
-};
-
-// The builder's box merges: plain min/max (minss/maxss), without merge()'s signed-zero rule.
-// That rule makes the LBVH's boxes bit-identical across backends; this tree is built on the
-// CPU only, and -0 and +0 bound the same set.
-inline void grow(Aabb& a, const Aabb& b) {
-    a.lo = {std::min(a.lo.x, b.lo.x), std::min(a.lo.y, b.lo.y), std::min(a.lo.z, b.lo.z)};
-    a.hi = {std::max(a.hi.x, b.hi.x), std::max(a.hi.y, b.hi.y), std::max(a.hi.z, b.hi.z)};
-}
-inline void grow(Aabb& a, const Vec3& p) {
-    a.lo = {std::min(a.lo.x, p.x), std::min(a.lo.y, p.y), std::min(a.lo.z, p.z)};
-    a.hi = {std::max(a.hi.x, p.x), std::max(a.hi.y, p.y), std::max(a.hi.z, p.z)};
-}
+using cpu::grow;
+using cpu::SahBin;
 
 // Box and centroid bounds of refs[first, first + count).
 void bounds_of(const std::vector<PrimRef>& refs, int first, int count, Aabb& box, Aabb& cb) {
@@ -88,48 +75,28 @@ struct SahBuilder {
             scale[axis] = live[axis] ? static_cast<float>(bins) / extent : 0.0f;
         }
         // Per thread, reused: the bins are done with before the recursion (and any task steal).
-        thread_local std::vector<Bin> bin;
-        thread_local std::vector<float> right_area;
-        thread_local std::vector<int> right_count;
-        bin.assign(3 * static_cast<size_t>(bins), Bin{empty_box(), 0});
-        right_area.resize(bins);
-        right_count.resize(bins);
+        thread_local std::vector<SahBin> bin, scratch;
+        bin.assign(3 * static_cast<size_t>(bins), SahBin{empty_box(), 0, 0});
         for (int i = first; i < first + count; ++i) {
             const Aabb& b = refs[i].box;
             for (int axis = 0; axis < 3; ++axis) {
                 if (!live[axis]) continue;
-                Bin& k = bin[axis * bins + bin_of(b, axis, lo[axis], scale[axis])];
+                SahBin& k = bin[axis * bins + bin_of(b, axis, lo[axis], scale[axis])];
                 grow(k.box, b);
-                ++k.count;
+                ++k.enter;
+                ++k.exit;
             }
         }
         for (int axis = 0; axis < 3; ++axis) {
             if (!live[axis]) continue;
-            const Bin* ab = &bin[axis * bins];
-            Aabb acc = empty_box();
-            int cnt = 0;
-            for (int b = bins - 1; b > 0; --b) {
-                grow(acc, ab[b].box);
-                cnt += ab[b].count;
-                right_area[b] = half_area(acc);
-                right_count[b] = cnt;
-            }
-            acc = empty_box();
-            cnt = 0;
-            for (int b = 0; b < bins - 1; ++b) {
-                grow(acc, ab[b].box);
-                cnt += ab[b].count;
-                if (cnt == 0 || right_count[b + 1] == 0) continue;
-                const float cost =
-                    sah_traversal_cost + sah_intersection_cost *
-                                             (half_area(acc) * cnt + right_area[b + 1] * right_count[b + 1]) /
-                                             (parent_area > 0.0f ? parent_area : 1.0f);
-                if (cost < best_cost) {
-                    best_cost = cost;
-                    best_axis = axis;
-                    best_bin = b;
-                }
-            }
+            cpu::sweep_bins(&bin[axis * bins], bins, parent_area > 0.0f ? parent_area : 1.0f, scratch,
+                            [&](int b, float cost, const Aabb&, int, const Aabb&, int) {
+                                if (cost < best_cost) {
+                                    best_cost = cost;
+                                    best_axis = axis;
+                                    best_bin = b;
+                                }
+                            });
         }
         if (count <= max_leaf && leaf_cost <= best_cost) return node;
 

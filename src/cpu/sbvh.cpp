@@ -14,6 +14,8 @@
 #include "grove/error.hpp"
 #include "src/core/lbvh.hpp"
 #include "src/cpu/lbvh_cpu.hpp"
+#include "src/cpu/parallel.hpp"
+#include "src/cpu/sah_bins.hpp"
 #include "src/cpu/timer.hpp"
 
 namespace grove {
@@ -30,25 +32,14 @@ struct Node {
     bool leaf() const { return !child[0]; }
 };
 
-inline void grow(Aabb& a, const Aabb& b) {
-    a.lo = {std::min(a.lo.x, b.lo.x), std::min(a.lo.y, b.lo.y), std::min(a.lo.z, b.lo.z)};
-    a.hi = {std::max(a.hi.x, b.hi.x), std::max(a.hi.y, b.hi.y), std::max(a.hi.z, b.hi.z)};
-}
-inline void grow(Aabb& a, const Vec3& p) {
-    a.lo = {std::min(a.lo.x, p.x), std::min(a.lo.y, p.y), std::min(a.lo.z, p.z)};
-    a.hi = {std::max(a.hi.x, p.x), std::max(a.hi.y, p.y), std::max(a.hi.z, p.z)};
-}
+using cpu::grow;
+using cpu::SahBin;
+
 inline Aabb intersect(const Aabb& a, const Aabb& b) {
     return {{std::max(a.lo.x, b.lo.x), std::max(a.lo.y, b.lo.y), std::max(a.lo.z, b.lo.z)},
             {std::min(a.hi.x, b.hi.x), std::min(a.hi.y, b.hi.y), std::min(a.hi.z, b.hi.z)}};
 }
 inline bool empty(const Aabb& b) { return box_is_empty(b); }
-
-struct Bin {
-    Aabb box;
-    int32_t count;  // object bins: references; spatial bins: references entering here
-    int32_t exits;  // spatial bins: references leaving here
-};
 
 struct Split {
     float cost = INFINITY;
@@ -101,12 +92,8 @@ struct SbvhBuilder {
 
     Split object_split(const std::vector<Ref>& refs, const Aabb& cb, float parent_area) const {
         Split best;
-        thread_local std::vector<Bin> bin;
-        thread_local std::vector<Aabb> right_box;
-        thread_local std::vector<int> right_count;
-        bin.assign(3 * static_cast<size_t>(bins), Bin{empty_box(), 0, 0});
-        right_box.resize(bins);
-        right_count.resize(bins);
+        thread_local std::vector<SahBin> bin, scratch;
+        bin.assign(3 * static_cast<size_t>(bins), SahBin{empty_box(), 0, 0});
         float lo[3], scale[3];
         bool live[3];
         for (int axis = 0; axis < 3; ++axis) {
@@ -119,34 +106,18 @@ struct SbvhBuilder {
             const Vec3 c = box_center(r.box);
             for (int axis = 0; axis < 3; ++axis) {
                 if (!live[axis]) continue;
-                const int k = std::min(bins - 1, static_cast<int>((get(c, axis) - lo[axis]) * scale[axis]));
-                grow(bin[axis * bins + k].box, r.box);
-                ++bin[axis * bins + k].count;
+                SahBin& k = bin[axis * bins + std::min(bins - 1, static_cast<int>((get(c, axis) - lo[axis]) * scale[axis]))];
+                grow(k.box, r.box);
+                ++k.enter;
+                ++k.exit;
             }
         }
         for (int axis = 0; axis < 3; ++axis) {
             if (!live[axis]) continue;
-            const Bin* ab = &bin[axis * bins];
-            Aabb acc = empty_box();
-            int cnt = 0;
-            for (int b = bins - 1; b > 0; --b) {
-                grow(acc, ab[b].box);
-                cnt += ab[b].count;
-                right_box[b] = acc;
-                right_count[b] = cnt;
-            }
-            acc = empty_box();
-            cnt = 0;
-            for (int b = 0; b < bins - 1; ++b) {
-                grow(acc, ab[b].box);
-                cnt += ab[b].count;
-                if (cnt == 0 || right_count[b + 1] == 0) continue;
-                const float cost = sah_traversal_cost +
-                                   sah_intersection_cost *
-                                       (half_area(acc) * cnt + half_area(right_box[b + 1]) * right_count[b + 1]) /
-                                       parent_area;
-                if (cost < best.cost) best = {cost, axis, b, false, acc, right_box[b + 1], cnt, right_count[b + 1]};
-            }
+            cpu::sweep_bins(&bin[axis * bins], bins, parent_area, scratch,
+                            [&](int b, float cost, const Aabb& l, int nl, const Aabb& r, int nr) {
+                                if (cost < best.cost) best = {cost, axis, b, false, l, r, nl, nr};
+                            });
         }
         return best;
     }
@@ -160,13 +131,13 @@ struct SbvhBuilder {
             const float lo = get(box.lo, axis), extent = get(box.hi, axis) - lo;
             if (!(extent > 0.0f)) continue;
             const float w = extent / nb, inv_w = nb / extent;
-            Bin bin[nb];
-            for (Bin& b : bin) b = {empty_box(), 0, 0};
+            SahBin bin[nb];
+            for (SahBin& b : bin) b = {empty_box(), 0, 0};
             for (const Ref& r : refs) {
                 const int first = spatial_bin(get(r.box.lo, axis), lo, inv_w);
                 const int last = spatial_bin(get(r.box.hi, axis), lo, inv_w);
-                ++bin[first].count;
-                ++bin[last].exits;
+                ++bin[first].enter;
+                ++bin[last].exit;
                 Ref rest = r;
                 for (int b = first; b < last; ++b) {
                     Aabb l, rt;
@@ -177,28 +148,11 @@ struct SbvhBuilder {
                 }
                 if (!empty(rest.box)) grow(bin[last].box, rest.box);
             }
-            Aabb right_box[nb];
-            int right_count[nb];
-            Aabb acc = empty_box();
-            int cnt = 0;
-            for (int b = nb - 1; b > 0; --b) {
-                grow(acc, bin[b].box);
-                cnt += bin[b].exits;
-                right_box[b] = acc;
-                right_count[b] = cnt;
-            }
-            acc = empty_box();
-            cnt = 0;
-            for (int b = 0; b < nb - 1; ++b) {
-                grow(acc, bin[b].box);
-                cnt += bin[b].count;
-                if (cnt == 0 || right_count[b + 1] == 0) continue;
-                const float cost = sah_traversal_cost +
-                                   sah_intersection_cost *
-                                       (half_area(acc) * cnt + half_area(right_box[b + 1]) * right_count[b + 1]) /
-                                       parent_area;
-                if (cost < best.cost) best = {cost, axis, b, true, acc, right_box[b + 1], cnt, right_count[b + 1]};
-            }
+            thread_local std::vector<SahBin> scratch;
+            cpu::sweep_bins(bin, nb, parent_area, scratch,
+                            [&](int b, float cost, const Aabb& l, int nl, const Aabb& r, int nr) {
+                                if (cost < best.cost) best = {cost, axis, b, true, l, r, nl, nr};
+                            });
         }
         return best;
     }
@@ -396,14 +350,9 @@ HostBvh build_sbvh_cpu(const MeshView& m, const BuildConfig& cfg, BuildStats* st
     cpu::Stopwatch sw;
     const int64_t n = m.triangle_count;
     std::vector<Ref> refs(n);
-    Aabb box = empty_box(), cb = empty_box();
-    for (int64_t i = 0; i < n; ++i) {
-        Vec3 a, b, c;
-        load_triangle(m, static_cast<uint32_t>(i), a, b, c);
-        refs[i] = {triangle_box(a, b, c), static_cast<uint32_t>(i)};
-        grow(box, refs[i].box);
-        grow(cb, box_center(refs[i].box));
-    }
+    cpu::for_each_index(n, [&](int64_t i) { refs[i] = {prim_box(m, static_cast<uint32_t>(i)), static_cast<uint32_t>(i)}; });
+    Aabb box, cb;
+    SbvhBuilder::bounds_of(refs, box, cb);
     const float scene_scale = box_magnitude(cb);
     const int64_t budget = static_cast<int64_t>(cfg.sbvh_budget * static_cast<double>(n));
     SbvhBuilder b{m, cfg.max_leaf_size, cfg.sah_bins, cfg.sbvh_alpha * half_area(box)};

@@ -163,6 +163,18 @@ __device__ __forceinline__ void while_while_pass(int32_t& node, int32_t* stack, 
     }
 }
 
+// Ray i, start to end, in the while-while shape (one lane, no warp operations).
+template <bool AnyHit, class NodeLoader, class TriLoader>
+__device__ __forceinline__ void while_while_ray(const KParams& p, int i, int32_t* stack, const NodeLoader& ln,
+                                                const TriLoader& lt) {
+    RayState s;
+    init_ray(s, load_ray(p.rays, i));
+    int32_t node = 0;
+    int sp = 0;
+    while (node != kSentinel) while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
+    store_hit(p.hits, i, s.hit);
+}
+
 template <bool AnyHit>
 __global__ void GROVE_TRACE_BOUNDS aila_while_while_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
@@ -170,14 +182,7 @@ __global__ void GROVE_TRACE_BOUNDS aila_while_while_kernel(KParams p) {
     int32_t stack[kStackEntries];
     stack[0] = kSentinel;
     const int stride = gridDim.x * blockDim.x;
-    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride) {
-        RayState s;
-        init_ray(s, load_ray(p.rays, i));
-        int32_t node = 0;
-        int sp = 0;
-        while (node != kSentinel) while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
-        store_hit(p.hits, i, s.hit);
-    }
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride) while_while_ray<AnyHit>(p, i, stack, ln, lt);
 }
 
 // Speculative traversal of one warp batch [base, base + 32): all 32 lanes call it.
@@ -206,7 +211,10 @@ __global__ void GROVE_TRACE_BOUNDS aila_speculative_kernel(KParams p) {
     for (int base = warp * 32; base < p.n; base += stride) speculative_batch<AnyHit>(p, base, stack, ln, lt);
 }
 
-template <bool AnyHit>
+// Persistent warps fetching batches of 32 rays from the counter. Speculative: Aila & Laine's
+// body (aila_persistent); else the plain while-while body (aila_persistent_ww: no block holds its
+// SM slot for its slowest warp, no launch tail, no speculation).
+template <bool AnyHit, bool Speculative>
 __global__ void GROVE_TRACE_BOUNDS aila_persistent_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
@@ -215,11 +223,20 @@ __global__ void GROVE_TRACE_BOUNDS aila_persistent_kernel(KParams p) {
     for (;;) {
         const int base = fetch_batch(p.counter);
         if (base >= p.n) break;  // warp-uniform: base came from one shuffle
-        speculative_batch<AnyHit>(p, base, stack, ln, lt);
+        if constexpr (Speculative) {
+            speculative_batch<AnyHit>(p, base, stack, ln, lt);
+        } else {
+            const int i = base + lane_id();
+            if (i < p.n) while_while_ray<AnyHit>(p, i, stack, ln, lt);
+        }
     }
 }
 
-template <bool AnyHit>
+// Dynamic fetch: at the loop head (warp-uniform, where every lane meets the votes) the empty
+// lanes refill once fewer than kFetchThreshold lanes hold a ray. Speculative: one speculative
+// iteration per round (aila_dynamic_fetch); else one while-while pass per lane, each lane on its
+// own inside it (aila_dynamic_fetch_ww).
+template <bool AnyHit, bool Speculative>
 __global__ void GROVE_TRACE_BOUNDS aila_dynamic_fetch_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
@@ -240,64 +257,14 @@ __global__ void GROVE_TRACE_BOUNDS aila_dynamic_fetch_kernel(KParams p) {
         // Ends once no lane holds a ray; then the counter has passed n (an empty warp that
         // is not exhausted always fetches, and lane 0 gets a ray unless base >= n).
         if (!__any_sync(kFull, ray_index >= 0)) break;
-        speculative_iteration<AnyHit>(node, leaf, stack, sp, ln, lt, s);
+        if constexpr (Speculative) {
+            speculative_iteration<AnyHit>(node, leaf, stack, sp, ln, lt, s);  // all lanes: it votes
+        } else if (ray_index >= 0) {
+            while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
+        }
         if (ray_index >= 0 && node == kSentinel) {
             store_hit(p.hits, ray_index, s.hit);
             ray_index = -1;
-        }
-    }
-}
-
-// Persistent warps with the plain while-while body: warp batches of 32 rays from the counter
-// (no block holds its SM slot for its slowest warp, no launch tail), no speculation.
-template <bool AnyHit>
-__global__ void GROVE_TRACE_BOUNDS aila_persistent_ww_kernel(KParams p) {
-    const LdgNodeLoader ln{p.bvh.nodes};
-    const LdgTriLoader lt{p.bvh.tris};
-    int32_t stack[kStackEntries];
-    stack[0] = kSentinel;
-    for (;;) {
-        const int base = fetch_batch(p.counter);
-        if (base >= p.n) break;  // warp-uniform: base came from one shuffle
-        const int i = base + lane_id();
-        if (i < p.n) {
-            RayState s;
-            init_ray(s, load_ray(p.rays, i));
-            int32_t node = 0;
-            int sp = 0;
-            while (node != kSentinel) while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
-            store_hit(p.hits, i, s.hit);
-        }
-    }
-}
-
-// Dynamic fetch with the while-while body: between passes (the warp-uniform loop head, where
-// the lanes reconverge at the vote) the empty lanes refill once fewer than kFetchThreshold
-// lanes hold a ray. Inside a pass each lane runs alone, as in aila_while_while.
-template <bool AnyHit>
-__global__ void GROVE_TRACE_BOUNDS aila_dynamic_fetch_ww_kernel(KParams p) {
-    const LdgNodeLoader ln{p.bvh.nodes};
-    const LdgTriLoader lt{p.bvh.tris};
-    int32_t stack[kStackEntries];
-    stack[0] = kSentinel;
-    RayState s{};
-    int ray_index = -1;  // the lane's ray, -1 = none
-    int32_t node = kSentinel;
-    int sp = 0;
-    bool exhausted = false;  // warp-uniform: the counter has passed n
-    for (;;) {
-        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
-            init_ray(s, load_ray(p.rays, ray_index));
-            node = 0;
-            sp = 0;
-        }
-        if (!__any_sync(kFull, ray_index >= 0)) break;
-        if (ray_index >= 0) {
-            while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
-            if (node == kSentinel) {
-                store_hit(p.hits, ray_index, s.hit);
-                ray_index = -1;
-            }
         }
     }
 }
@@ -324,22 +291,22 @@ struct Speculative {
 struct Persistent {
     static constexpr const char* name = "aila_persistent";
     static constexpr bool persistent = true;
-    template <bool A> static constexpr KernelFn kernel = aila_persistent_kernel<A>;
+    template <bool A> static constexpr KernelFn kernel = aila_persistent_kernel<A, true>;
 };
 struct PersistentWw {
     static constexpr const char* name = "aila_persistent_ww";
     static constexpr bool persistent = true;
-    template <bool A> static constexpr KernelFn kernel = aila_persistent_ww_kernel<A>;
+    template <bool A> static constexpr KernelFn kernel = aila_persistent_kernel<A, false>;
 };
 struct DynamicFetchWw {
     static constexpr const char* name = "aila_dynamic_fetch_ww";
     static constexpr bool persistent = true;
-    template <bool A> static constexpr KernelFn kernel = aila_dynamic_fetch_ww_kernel<A>;
+    template <bool A> static constexpr KernelFn kernel = aila_dynamic_fetch_kernel<A, false>;
 };
 struct DynamicFetch {
     static constexpr const char* name = "aila_dynamic_fetch";
     static constexpr bool persistent = true;
-    template <bool A> static constexpr KernelFn kernel = aila_dynamic_fetch_kernel<A>;
+    template <bool A> static constexpr KernelFn kernel = aila_dynamic_fetch_kernel<A, true>;
 };
 
 }  // namespace
