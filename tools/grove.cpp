@@ -62,9 +62,14 @@ void print_build(const Accel& a, int64_t tris) {
     fmt::print("sah_cost     {:.3f}  (Ct = {}, Ci = {})\n", st.bvh.sah_cost, sah_traversal_cost, sah_intersection_cost);
     fmt::print("depth        {}\ninner nodes  {}\nleaves       {}\nleaf sizes  ", st.bvh.depth, st.bvh.inner_nodes,
                st.bvh.leaves);
-    for (size_t k = 1; k < st.bvh.leaf_size_histogram.size(); ++k)
+    int64_t refs = 0;
+    for (size_t k = 1; k < st.bvh.leaf_size_histogram.size(); ++k) {
         if (st.bvh.leaf_size_histogram[k]) fmt::print(" {}:{}", k, st.bvh.leaf_size_histogram[k]);
+        refs += static_cast<int64_t>(k) * st.bvh.leaf_size_histogram[k];
+    }
     fmt::print("\n");
+    // Spatial splits (sbvh) put a triangle in several leaves.
+    fmt::print("references   {} for {} triangles ({:.3f}x)\n", refs, tris, tris > 0 ? double(refs) / tris : 0.0);
 }
 
 // `grove report`: the figures and index.html come from bench/grove_study (Python). Runs
