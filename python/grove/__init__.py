@@ -169,7 +169,14 @@ class Bvh:
 
     @property
     def triangle_count(self):
+        """The mesh's triangles."""
         return self._native.triangle_count
+
+    @property
+    def reference_count(self):
+        """Triangle references in the leaves: triangle_count, or more for builder="sbvh", whose
+        spatial splits put a triangle in several leaves."""
+        return self._native.reference_count
 
     def validate(self):
         """Runs grove's structural validator; raises GroveError if the tree is broken."""

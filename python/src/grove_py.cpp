@@ -1113,7 +1113,8 @@ NB_MODULE(_grove, m) {
         .def_prop_ro("mesh", [](const PyBvh& b) { return PyMesh{b.mesh}; })
         .def_prop_ro("node_count", [](const PyBvh& b) { return b.view().node_count; })
         .def_prop_ro("depth", [](const PyBvh& b) { return b.view().depth; })
-        .def_prop_ro("triangle_count", [](const PyBvh& b) { return b.view().tri_count; })
+        .def_prop_ro("triangle_count", [](const PyBvh& b) { return b.mesh->mesh.triangle_count(); })
+        .def_prop_ro("reference_count", [](const PyBvh& b) { return b.view().tri_count; })
         .def(
             "validate",
             [](const PyBvh& b) {

@@ -132,8 +132,8 @@ def test_mesh_round_trip():
     assert m.name == "mine" and not np.shares_memory(m.vertices, v)  # a copy: later edits don't matter
 
 
-@pytest.mark.parametrize("kwargs", [dict(), dict(builder="sah"), dict(variant="fused", morton_bits=63),
-                                    dict(variant="shared", leaf_size=1)])
+@pytest.mark.parametrize("kwargs", [dict(), dict(builder="sah"), dict(builder="sbvh"),
+                                    dict(variant="fused", morton_bits=63), dict(variant="shared", leaf_size=1)])
 def test_bvh_properties(scene, kwargs):
     b = grove.build(scene.mesh, device="cpu", **kwargs)
     b.validate()
@@ -142,6 +142,9 @@ def test_bvh_properties(scene, kwargs):
     assert s["sah_cost"] > 0 and s["depth"] == b.depth and s["total_ms"] > 0
     assert isinstance(s["stages_ms"], dict) and s["stages_ms"]
     assert b.device == "cpu" and b.triangle_count == scene.mesh.triangle_count
+    assert b.reference_count >= b.triangle_count
+    if kwargs.get("builder") != "sbvh":
+        assert b.reference_count == b.triangle_count
     assert b.config["builder"] == kwargs.get("builder", "lbvh")
     assert b.config["morton_bits"] == kwargs.get("morton_bits", 30)
     assert b.mesh.triangle_count == scene.mesh.triangle_count

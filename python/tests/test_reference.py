@@ -21,6 +21,7 @@ CONFIGS = [
     dict(builder="lbvh", variant="fused"),
     dict(builder="lbvh", variant="shared"),
     dict(builder="sah", leaf_size=2),
+    dict(builder="sbvh", leaf_size=2),
 ]
 
 
@@ -127,7 +128,12 @@ def test_random_trees_are_valid(mesh, cfg):
     bvh.validate()
     st_ = bvh.stats
     assert st_["leaves"] >= 1 and st_["depth"] >= 1
-    assert sum(k * c for k, c in enumerate(st_["leaf_size_histogram"])) == len(mesh[1])
+    refs = sum(k * c for k, c in enumerate(st_["leaf_size_histogram"]))
+    assert refs == bvh.reference_count
+    if cfg["builder"] == "sbvh":  # spatial splits: a triangle may be in several leaves
+        assert len(mesh[1]) <= refs <= 2 * len(mesh[1])
+    else:
+        assert refs == len(mesh[1])
 
 
 def seeded_mesh(seed, tris):
@@ -140,7 +146,8 @@ def seeded_mesh(seed, tris):
 
 
 @pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("cfg", [dict(builder="lbvh"), dict(builder="sah")], ids=["lbvh", "sah"])
+@pytest.mark.parametrize("cfg", [dict(builder="lbvh"), dict(builder="sah"), dict(builder="sbvh")],
+                         ids=["lbvh", "sah", "sbvh"])
 def test_seeded_soup(device, cfg):
     v, ix = seeded_mesh(12345, 3000)
     rng = np.random.default_rng(7)
