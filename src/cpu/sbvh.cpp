@@ -124,12 +124,32 @@ struct SbvhBuilder {
 
     // Bins of equal width over the node's box on each axis; each reference is clipped into
     // every bin it spans (Stich et al.'s chopped binning).
+    // The axes are binned in parallel for large nodes (the top of the tree, where the subtree
+    // tasks have not fanned out yet); the best is taken in axis order either way.
     Split spatial_split(const std::vector<Ref>& refs, const Aabb& box, float parent_area) const {
+        Split per_axis[3];
+        auto bin_axis = [&](int axis) { per_axis[axis] = spatial_split_axis(refs, box, parent_area, axis); };
+        if (refs.size() > 16384) {
+            tbb::task_group g;
+            g.run([&] { bin_axis(0); });
+            g.run([&] { bin_axis(1); });
+            bin_axis(2);
+            g.wait();
+        } else {
+            for (int axis = 0; axis < 3; ++axis) bin_axis(axis);
+        }
+        Split best;
+        for (const Split& s : per_axis)
+            if (s.cost < best.cost) best = s;
+        return best;
+    }
+
+    Split spatial_split_axis(const std::vector<Ref>& refs, const Aabb& box, float parent_area, int axis) const {
         Split best;
         constexpr int nb = spatial_bins;
-        for (int axis = 0; axis < 3; ++axis) {
+        {
             const float lo = get(box.lo, axis), extent = get(box.hi, axis) - lo;
-            if (!(extent > 0.0f)) continue;
+            if (!(extent > 0.0f)) return best;
             const float w = extent / nb, inv_w = nb / extent;
             SahBin bin[nb];
             for (SahBin& b : bin) b = {empty_box(), 0, 0};
