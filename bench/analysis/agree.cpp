@@ -32,7 +32,11 @@ int main(int argc, char** argv) {
     int width = 1024, height = 768, spp = 32;
     float tol = 1e-5f;
     app.add_option("scene", scene, "standard scene, file or generator spec");
-    app.add_option("--builder", builder, "lbvh or sah");
+    app.add_option("--builder", builder, "lbvh, sah or sbvh");
+    std::string ref_builder;
+    app.add_option("--ref-builder", ref_builder,
+                   "the reference: the stack kernel on this builder's tree (default: on --builder's tree); "
+                   "the stack kernel on --builder's tree is then checked too");
     app.add_option("--view", views, "view names (default: all)");
     app.add_option("--rays", ray_types, "primary, ao, diffuse")->delimiter(',');
     app.add_option("--width", width);
@@ -46,12 +50,19 @@ int main(int argc, char** argv) {
         cfg.builder = parse_builder(builder);
         HostBvh b = build_bvh_cpu(s.mesh.view(), cfg);
         attach_cwbvh(b);
+        HostBvh rb;
+        if (!ref_builder.empty()) {
+            BuildConfig rc;
+            rc.builder = parse_builder(ref_builder);
+            rb = build_bvh_cpu(s.mesh.view(), rc);
+        }
+        const HostBvh& refb = ref_builder.empty() ? b : rb;
         int64_t total_bad = 0;
         for (size_t v = 0; v < s.views.size(); ++v) {
             if (!views.empty() && std::find(views.begin(), views.end(), s.views[v].name) == views.end()) continue;
             const auto primary = generate_primary_rays(make_camera(s.views[v], width, height, s.near_t, s.far_t));
             std::vector<Hit> ph(primary.size());
-            trace_cpu(b.view(), primary.data(), ph.data(), static_cast<int64_t>(ph.size()), false);
+            trace_cpu(refb.view(), primary.data(), ph.data(), static_cast<int64_t>(ph.size()), false);
             for (const auto& rt : ray_types) {
                 const RayType type = parse_ray_type(rt);
                 std::vector<Ray> rays = primary;
@@ -62,9 +73,12 @@ int main(int argc, char** argv) {
                 }
                 const int64_t n = static_cast<int64_t>(rays.size());
                 std::vector<Hit> ref(n), got(n);
-                trace_cpu(b.view(), rays.data(), ref.data(), n, false, CpuKernel::stack);
-                for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder, CpuKernel::stack_bvh4,
-                                    CpuKernel::ylitie_cwbvh, CpuKernel::ylitie_cwbvh_nearest}) {
+                trace_cpu(refb.view(), rays.data(), ref.data(), n, false, CpuKernel::stack);
+                std::vector<CpuKernel> kernels = {CpuKernel::stackless,    CpuKernel::stackless_afra,
+                                                  CpuKernel::stackless_binder, CpuKernel::stack_bvh4,
+                                                  CpuKernel::ylitie_cwbvh, CpuKernel::ylitie_cwbvh_nearest};
+                if (!ref_builder.empty()) kernels.insert(kernels.begin(), CpuKernel::stack);
+                for (CpuKernel k : kernels) {
                     for (bool any_hit : {false, true}) {
                         trace_cpu(b.view(), rays.data(), got.data(), n, any_hit, k);
                         int64_t bad = 0, first = -1;
