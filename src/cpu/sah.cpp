@@ -34,12 +34,7 @@ using cpu::SahBin;
 
 // Box and centroid bounds of refs[first, first + count).
 void bounds_of(const std::vector<PrimRef>& refs, int first, int count, Aabb& box, Aabb& cb) {
-    box = empty_box();
-    cb = empty_box();
-    for (int i = first; i < first + count; ++i) {
-        grow(box, refs[i].box);
-        grow(cb, box_center(refs[i].box));
-    }
+    cpu::bounds_of(refs.data() + first, static_cast<size_t>(count), box, cb);
 }
 
 struct SahBuilder {

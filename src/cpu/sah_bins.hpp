@@ -21,6 +21,17 @@ inline void grow(Aabb& a, const Vec3& p) {
     a.hi = {std::max(a.hi.x, p.x), std::max(a.hi.y, p.y), std::max(a.hi.z, p.z)};
 }
 
+// Box and centroid bounds of n references (anything with a `box`).
+template <class Ref>
+void bounds_of(const Ref* refs, size_t n, Aabb& box, Aabb& cb) {
+    box = empty_box();
+    cb = empty_box();
+    for (size_t i = 0; i < n; ++i) {
+        grow(box, refs[i].box);
+        grow(cb, box_center(refs[i].box));
+    }
+}
+
 // A bin: the box of what falls in it, the references that start in it (they count on the left
 // of every plane after it) and those that end in it (on the right of every plane before it).
 // Object bins hold whole references, so both counts are the same.

@@ -243,12 +243,7 @@ struct SbvhBuilder {
     }
 
     static void bounds_of(const std::vector<Ref>& refs, Aabb& box, Aabb& cb) {
-        box = empty_box();
-        cb = empty_box();
-        for (const Ref& r : refs) {
-            grow(box, r.box);
-            grow(cb, box_center(r.box));
-        }
+        cpu::bounds_of(refs.data(), refs.size(), box, cb);
     }
 
     // budget: the references this subtree may add. It is shared between the children in
