@@ -238,8 +238,12 @@ TEST(Traverse, IntegerSpansAreExactOrWider) {
         const float fe = min_f(min_f(d, e), min_f(f, tmax)), ie = span_end_int(d, e, f, tmax);
         ASSERT_LE(ib, fb) << a << " " << b << " " << c << " " << tmin;
         ASSERT_GE(ie, fe) << d << " " << e << " " << f << " " << tmax;
-        if (!std::signbit(tmin)) ASSERT_EQ(ib, fb) << a << " " << b << " " << c << " " << tmin;
-        if (d >= 0 && e >= 0 && f >= 0 && tmax >= 0) ASSERT_EQ(ie, fe) << d << " " << e << " " << f << " " << tmax;
+        if (!std::signbit(tmin)) {
+            ASSERT_EQ(ib, fb) << a << " " << b << " " << c << " " << tmin;
+        }
+        if (d >= 0 && e >= 0 && f >= 0 && tmax >= 0) {
+            ASSERT_EQ(ie, fe) << d << " " << e << " " << f << " " << tmax;
+        }
         if (fb <= fe * box_far_scale) {
             ++kept;
             ASSERT_TRUE(ib <= ie * box_far_scale);
@@ -955,5 +959,92 @@ TEST(Traverse, StacklessBinderCacheSizesAgree) {
         check_binder_cache<0>(m, b, rays, ref);
         check_binder_cache<1>(m, b, rays, ref);
         check_binder_cache<4>(m, b, rays, ref);
+    });
+}
+
+// stackless_binder_sp_df's control flow replayed on the host with the core's lane parts: warps
+// of 32 emulated lanes sharing one ray counter, taking turns round by round. Each round is the
+// kernel's: a refill of the empty lanes when fewer than 20 hold a ray, the inner loop while any
+// lane still searches for its first leaves (the vote), then every lane's postponed leaves.
+template <bool AnyHit>
+std::vector<Hit> replay_binder_sp_df(const HostBvh& b, const HostBacktrackKeys& keys, const std::vector<Ray>& rays,
+                                     int warps, int threshold) {
+    struct Lane {
+        int ray = -1;
+        RayBoxPre bpre{};
+        RayTriPre tpre{};
+        Hit hit{};
+        BinderSpecLane<4> s;
+    };
+    struct Warp {
+        Lane lane[32];
+        bool exhausted = false, done = false;
+    };
+    const DirectNodeLoader ln{b.nodes.data()};
+    const DirectTriLoader lt{b.tris.data()};
+    const int n = static_cast<int>(rays.size());
+    std::vector<Hit> out(rays.size(), Hit{0.0f, -2, 0.0f, 0.0f});  // prim -2: never stored
+    std::vector<int> stored(rays.size(), 0);
+    std::vector<Warp> ws(static_cast<size_t>(warps));
+    int counter = 0;
+    for (bool running = true; running;) {
+        running = false;
+        for (Warp& w : ws) {
+            if (w.done) continue;
+            int busy = 0;
+            for (const Lane& l : w.lane) busy += l.ray >= 0;
+            if (!w.exhausted && busy < threshold) {  // warp::refill_below
+                const int count = 32 - busy, base = counter;
+                counter += count;
+                w.exhausted = base + count >= n;
+                int rank = 0;
+                for (Lane& l : w.lane) {
+                    if (l.ray >= 0) continue;
+                    const int i = base + rank++;
+                    if (i >= n) continue;
+                    l.ray = i;
+                    l.bpre = make_ray_box_pre(rays[i]);
+                    l.tpre = make_ray_tri_pre(rays[i]);
+                    l.hit = miss_hit(rays[i]);
+                    l.s = BinderSpecLane<4>{};
+                }
+            }
+            bool any_ray = false;
+            for (const Lane& l : w.lane) any_ray = any_ray || l.ray >= 0;
+            if (!any_ray) {
+                w.done = true;
+                continue;
+            }
+            running = true;
+            for (;;) {
+                for (Lane& l : w.lane)
+                    if (l.ray >= 0) binder_sp_step<AnyHit>(l.s, keys.view(), ln, l.bpre, rays[l.ray].tmin, l.hit.t);
+                bool searching = false;
+                for (const Lane& l : w.lane) searching = searching || (l.ray >= 0 && binder_sp_searching(l.s));
+                if (!searching) break;
+            }
+            for (Lane& l : w.lane) {
+                if (l.ray < 0 || binder_sp_leaves<AnyHit>(l.s, lt, rays[l.ray], l.tpre, l.hit)) continue;
+                out[l.ray] = l.hit;
+                ++stored[l.ray];
+                l.ray = -1;
+            }
+        }
+    }
+    for (int i = 0; i < n; ++i) EXPECT_EQ(stored[i], 1) << "ray " << i << " stored " << stored[i] << " times";
+    return out;
+}
+
+// The GPU's speculative kernel, replayed: the reference's hits with one warp or several, and
+// with thresholds that refill at every round (32) or only when a warp is empty (1).
+TEST(Traverse, StacklessBinderSpeculativeRoundsAgree) {
+    for_cache_trees(60, [](const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref) {
+        const HostBacktrackKeys keys = build_backtrack_keys(b.view());
+        for (auto [warps, threshold] : {std::pair{1, 20}, std::pair{3, 20}, std::pair{2, 32}, std::pair{2, 1}}) {
+            SCOPED_TRACE(m.name + ", depth " + std::to_string(b.depth) + ", " + std::to_string(warps) +
+                         " warps, threshold " + std::to_string(threshold));
+            EXPECT_TRUE(test::same_closest(m, rays, ref, replay_binder_sp_df<false>(b, keys, rays, warps, threshold)));
+            EXPECT_TRUE(test::same_occlusion(ref, replay_binder_sp_df<true>(b, keys, rays, warps, threshold)));
+        }
     });
 }

@@ -220,4 +220,61 @@ GROVE_HD Hit trace_stackless_binder_ww(const BacktrackKeys& keys, const NodeLoad
     return hit;
 }
 
+// Speculative while-while rounds (the GPU's stackless_binder_sp_df, after Aila & Laine's
+// speculative traversal), one lane's parts; the warp's votes and refills are the kernel's (the
+// host test replays them over emulated warps). A lane whose visit hands back leaves postpones
+// them (a0, a1; a0 < 0: held) and keeps traversing while another lane of its warp still looks
+// for its first leaves; a second pair (b0, b1) makes it wait. A stale hit distance only culls
+// less, so the ray still tests every leaf it must.
+template <int Cached>
+struct BinderSpecLane {
+    BinderCursor<Cached> c;
+    bool entered = true;  // false: backtrack before the next visit
+    bool walking = true;  // false: the cursor has nothing left
+    int32_t a0 = 0, a1 = 0, b0 = 0, b1 = 0;
+};
+
+// Still looking for its first leaves: the warp's inner loop runs while any lane is.
+template <int Cached>
+GROVE_HD bool binder_sp_searching(const BinderSpecLane<Cached>& s) {
+    return s.walking && s.a0 >= 0;
+}
+
+// One iteration of the warp's inner loop for this lane: a backtrack and a visit, unless the lane
+// is done walking or holds two pairs of leaves.
+template <bool AnyHit, int Cached, class NodeLoader>
+GROVE_HD void binder_sp_step(BinderSpecLane<Cached>& s, const BacktrackKeys& keys, const NodeLoader& load_node,
+                             const RayBoxPre& bpre, float tmin, float hit_t) {
+    if (!s.walking || s.b0 < 0) return;
+    if (!s.entered && !binder_backtrack<AnyHit>(s.c, keys, hit_t)) {
+        s.walking = false;
+        return;
+    }
+    int32_t l0, l1;
+    s.entered = binder_visit(s.c, load_node, bpre, tmin, hit_t, l0, l1);
+    if (l0 >= 0) return;
+    if (s.a0 >= 0) {
+        s.a0 = l0;
+        s.a1 = l1;
+    } else {
+        s.b0 = l0;
+        s.b1 = l1;
+    }
+}
+
+// The postponed leaves, after the inner loop. False when the ray is done: nothing is left to
+// walk, or any hit found a hit.
+template <bool AnyHit, int Cached, class TriLoader>
+GROVE_HD bool binder_sp_leaves(BinderSpecLane<Cached>& s, const TriLoader& load_tri, const Ray& ray,
+                               const RayTriPre& tpre, Hit& hit) {
+    bool found = false;
+    if (s.a0 < 0)
+        found = intersect_leaf<AnyHit>(s.a0, load_tri, ray, tpre, hit) ||
+                (s.a1 < 0 && intersect_leaf<AnyHit>(s.a1, load_tri, ray, tpre, hit)) ||
+                (s.b0 < 0 && intersect_leaf<AnyHit>(s.b0, load_tri, ray, tpre, hit)) ||
+                (s.b1 < 0 && intersect_leaf<AnyHit>(s.b1, load_tri, ray, tpre, hit));
+    s.a0 = s.a1 = s.b0 = s.b1 = 0;
+    return s.walking && !(AnyHit && found);
+}
+
 }  // namespace grove

@@ -7,6 +7,13 @@
 //   stackless_binder_ww     one thread per ray, in Aila & Laine's while-while shape.
 //   stackless_binder_ww_df  the same with dynamic fetch: one round per lane, then the warp
 //                           votes on a refill (as stackless_afra_ww_df).
+//   stackless_binder_sp_df  speculative while-while with dynamic fetch, the body of
+//                           aila_dynamic_fetch on this state: a lane whose visit hands back
+//                           leaves postpones them and keeps traversing (with the hit distance it
+//                           had) while any lane still looks for its first leaves; a second pair
+//                           of leaves makes it wait. Then each lane tests what it postponed.
+//                           On the stack kernels speculation plus dynamic fetch is worth 1.2x
+//                           (AO) to 1.45x (diffuse) over the plain while-while shape.
 //
 // Under ITS: every vote is over the full warp from warp-uniform control flow with an explicit
 // predicate ("holds a ray"), as in trace_afra.cu; no shared memory.
@@ -65,6 +72,42 @@ __global__ void GROVE_TRACE_BOUNDS stackless_binder_df_kernel(KParams p) {
     }
 }
 
+
+// Speculative while-while rounds with dynamic fetch (stackless_binder_sp_df): the lane's parts
+// are the core's (BinderSpecLane, binder_sp_step, binder_sp_leaves); the votes are here.
+template <bool AnyHit>
+__global__ void GROVE_TRACE_BOUNDS stackless_binder_sp_df_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    Ray ray{};
+    RayBoxPre bpre{};
+    RayTriPre tpre{};
+    Hit hit{};
+    BinderSpecLane<kCached> s;
+    int ray_index = -1;
+    bool exhausted = false;
+    for (;;) {
+        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
+            ray = load_ray(p.rays, ray_index);
+            bpre = make_ray_box_pre(ray);
+            tpre = make_ray_tri_pre(ray);
+            hit = miss_hit(ray);
+            s = BinderSpecLane<kCached>{};
+        }
+        if (!__any_sync(kFull, ray_index >= 0)) break;
+        // Warp-uniform: every lane runs every iteration, those with nothing to do predicated off.
+        for (;;) {
+            if (ray_index >= 0) binder_sp_step<AnyHit>(s, p.bvh.keys, ln, bpre, ray.tmin, hit.t);
+            if (!__any_sync(kFull, ray_index >= 0 && binder_sp_searching(s))) break;
+        }
+        // The postponed leaves, per lane (no warp operations).
+        if (ray_index >= 0 && !binder_sp_leaves<AnyHit>(s, lt, ray, tpre, hit)) {
+            store_hit(p.hits, ray_index, hit);
+            ray_index = -1;
+        }
+    }
+}
+
 using KernelFn = void (*)(KParams);
 
 template <bool DynamicFetch>
@@ -73,6 +116,13 @@ struct Tag {
     static constexpr bool persistent = DynamicFetch;
     template <bool A>
     static constexpr KernelFn kernel = DynamicFetch ? stackless_binder_df_kernel<A> : stackless_binder_kernel<A>;
+};
+
+struct SpeculativeDf {
+    static constexpr const char* name = "stackless_binder_sp_df";
+    static constexpr bool persistent = true;
+    template <bool A>
+    static constexpr KernelFn kernel = stackless_binder_sp_df_kernel<A>;
 };
 
 template <class T>
@@ -86,6 +136,7 @@ TraceLaunch launch(const TraceArgs& a) {
 void register_binder_kernels(KernelList& out) {
     out.push_back({Tag<false>::name, launch<Tag<false>>, false, false, false, true});
     out.push_back({Tag<true>::name, launch<Tag<true>>, false, false, false, true});
+    out.push_back({SpeculativeDf::name, launch<SpeculativeDf>, false, false, false, true});
 }
 
 }  // namespace grove::cuda
