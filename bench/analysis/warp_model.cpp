@@ -17,6 +17,7 @@
 #include <functional>
 #include <cstdio>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "grove/grove.hpp"
@@ -156,6 +157,7 @@ Steps record_binder(const HostBvh& b, const BacktrackKeys& keys, const Ray& ray)
 
 struct Costs {
     double visit = 1.0, tri = 1.5, back = 0.5, pop = 0.3, climb = 0.6;
+    double line = 0.0;  // per distinct node of a warp's load (stream section only)
     double backtrack(const Step& s) const { return (s.pop ? pop : back) + s.back_loads * climb; }
 };
 
@@ -263,6 +265,166 @@ void packet(const HostBvh& b, const std::vector<Ray>& rays, int& visits, int& tr
     }
 }
 
+
+// ---- Warps over a stream of rays: speculation and dynamic fetch ----
+// Lanes that run the kernels' own control flow in lock step, with the hit distance each lane
+// has at each step (speculation culls with a stale one). A warp iteration of the inner loop
+// costs a visit plus the dearest backtrack among the lanes that stepped; a leaf phase the lane
+// with the most triangles; a refill `refill`.
+
+// Aila & Laine's stack lane: `node` the next node (inner >= 0, a leaf ref < 0, or done),
+// `leaf` a postponed leaf (speculative kernels).
+struct StackLane {
+    static constexpr int32_t done = 0x7fffffff;
+    const HostBvh* b = nullptr;
+    Ray ray{};
+    RayBoxPre bpre{};
+    RayTriPre tpre{};
+    Hit hit{};
+    int32_t node = done, leaf = 0;
+    std::vector<int32_t> stack;
+    void init(const HostBvh& t, const Ray& r) {
+        b = &t, ray = r, bpre = make_ray_box_pre(r), tpre = make_ray_tri_pre(r), hit = miss_hit(r);
+        node = 0, leaf = 0;
+        stack.clear();
+    }
+    bool inner() const { return node >= 0 && node != done; }
+    int32_t pop() {
+        if (stack.empty()) return done;
+        const int32_t r = stack.back();
+        stack.pop_back();
+        return r;
+    }
+    bool searching(bool spec) const { return inner() && (!spec || leaf >= 0); }
+    // One inner step (aila's inner_step, then the speculative postponing); the backtrack cost.
+    double step(bool spec, const Costs& k, int32_t& visited) {
+        if (!inner()) return -1;
+        visited = node;
+        const BvhNode& n = b->nodes[node];
+        float t0, t1;
+        const int m = test_children_scalar(n, bpre, ray.tmin, hit.t, t0, t1);
+        double back = 0;
+        if (m == 0) {
+            node = pop();
+            back = k.pop;
+        } else {
+            const bool near1 = m == 2 || (m == 3 && t1 < t0);
+            if (m == 3) stack.push_back(near1 ? n.child[0] : n.child[1]);
+            node = near1 ? n.child[1] : n.child[0];
+        }
+        if (spec && node < 0 && leaf >= 0) {
+            leaf = node;
+            node = pop();
+        }
+        return back;
+    }
+    int test(int32_t ref) {
+        intersect_leaf<false>(ref, DirectTriLoader{b->tris.data()}, ray, tpre, hit);
+        return leaf_count(ref);
+    }
+    // The leaf phase; the triangles tested. finished: nothing is left.
+    int leaves(bool spec, bool& finished) {
+        int tris = 0;
+        if (spec) {
+            while (leaf < 0) {
+                tris += test(leaf);
+                leaf = node;
+                if (node < 0) node = pop();
+            }
+        } else {
+            while (node < 0) {
+                tris += test(node);
+                node = pop();
+            }
+        }
+        finished = node == done && leaf >= 0;
+        return tris;
+    }
+};
+
+// Binder & Keller's lane: the core's BinderSpecLane; without speculation a lane holding leaves
+// waits (binder_ww_round).
+struct BinderLane {
+    const HostBvh* b = nullptr;
+    BacktrackKeys keys{};
+    Ray ray{};
+    RayBoxPre bpre{};
+    RayTriPre tpre{};
+    Hit hit{};
+    BinderSpecLane<4> s;
+    void init(const HostBvh& t, const Ray& r) {
+        b = &t, ray = r, bpre = make_ray_box_pre(r), tpre = make_ray_tri_pre(r), hit = miss_hit(r);
+        s = BinderSpecLane<4>{};
+    }
+    bool searching(bool) const { return binder_sp_searching(s); }
+    double step(bool spec, const Costs& k, int32_t& visited) {
+        if (!s.walking || (spec ? s.b0 < 0 : s.a0 < 0)) return -1;
+        const bool backs = !s.entered;
+        int loads = 0;
+        binder_sp_step<false>(s, keys, DirectNodeLoader{b->nodes.data()}, bpre, ray.tmin, hit.t, &loads);
+        visited = s.walking ? s.c.node : -1;  // the node visited (after the backtrack), roughly
+        return backs ? k.back + loads * k.climb : 0.0;
+    }
+    int leaves(bool, bool& finished) {
+        int tris = 0;
+        for (const int32_t l : {s.a0, s.a1, s.b0, s.b1})
+            if (l < 0) tris += leaf_count(l);
+        finished = !binder_sp_leaves<false>(s, DirectTriLoader{b->tris.data()}, ray, tpre, hit);
+        return tris;
+    }
+};
+
+// One warp through rays[0, n): lanes refill when fewer than `threshold` hold a ray (1: a new
+// batch of 32 once all are done, as a kernel without dynamic fetch). Returns the cost.
+template <class Lane>
+double cost_stream(const HostBvh& b, const BacktrackKeys& keys, const Ray* rays, size_t n, bool spec,
+                   int threshold, const Costs& k, double refill) {
+    std::vector<Lane> lane(32);
+    std::vector<bool> busy(32, false);
+    if constexpr (std::is_same_v<Lane, BinderLane>)
+        for (Lane& l : lane) l.keys = keys;
+    size_t next = 0;
+    double cost = 0;
+    for (;;) {
+        int live = 0;
+        for (bool x : busy) live += x;
+        if (live < threshold && next < n) {
+            for (int i = 0; i < 32 && next < n; ++i)
+                if (!busy[i]) {
+                    lane[i].init(b, rays[next++]);
+                    busy[i] = true;
+                }
+            cost += refill;
+        }
+        live = 0;
+        for (bool x : busy) live += x;
+        if (live == 0) return cost;
+        for (;;) {
+            double back = -1;
+            int32_t seen[32];
+            int distinct = 0;
+            for (int i = 0; i < 32; ++i) {
+                if (!busy[i]) continue;
+                int32_t v = -1;
+                back = std::max(back, lane[i].step(spec, k, v));
+                if (v >= 0 && std::find(seen, seen + distinct, v) == seen + distinct) seen[distinct++] = v;
+            }
+            // A load instruction costs more the more distinct nodes (cache lines) its lanes read.
+            if (back >= 0) cost += k.visit + back + k.line * distinct;
+            bool searching = false;
+            for (int i = 0; i < 32; ++i) searching = searching || (busy[i] && lane[i].searching(spec));
+            if (!searching) break;
+        }
+        int tris = 0;
+        for (int i = 0; i < 32; ++i) {
+            if (!busy[i]) continue;
+            bool finished = false;
+            tris = std::max(tris, lane[i].leaves(spec, finished));
+            if (finished) busy[i] = false;
+        }
+        cost += tris * k.tri;
+    }
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -279,6 +441,12 @@ int main(int argc, char** argv) {
     app.add_option("--every", every, "model one warp in this many");
     app.add_option("--spp", spp, "diffuse rays per primary hit");
     app.add_option("--tri-cost", costs.tri, "cost of a triangle test against a node visit");
+    int slices = 48, slice_rays = 4096;
+    double refill = 2.0;
+    app.add_option("--slices", slices, "stream section: slices of consecutive rays per ray type (0: skip)");
+    app.add_option("--slice-rays", slice_rays, "rays per slice");
+    app.add_option("--refill-cost", refill, "cost of a dynamic-fetch refill against a node visit");
+    app.add_option("--line-cost", costs.line, "stream section: cost per distinct node among a warp's loads");
     std::string order = "rows";
     app.add_option("--order", order,
                    "ray order of the SIMT section: rows (as generated), tiles (primary rays in 8x4 "
@@ -394,6 +562,43 @@ int main(int argc, char** argv) {
                 if (&sh == &shapes[0]) stack_ww = ww;
                 std::printf("%-8s %-22s %10.1f %11.1f %10.2f %10.2f %10.2f\n", diff ? "diffuse" : "primary", sh.name,
                             step / warps, ww / warps, stack_ww / step, stack_ww / ww, work / ww);
+            }
+        }
+
+        if (slices > 0) {
+            // Streams: evenly spaced slices of consecutive rays, one warp through each.
+            SecondaryParams ap = secondary_params(s, RayType::ao, static_cast<uint32_t>(view));
+            ap.samples = spp;
+            const std::vector<Ray> ao = generate_secondary_rays(s.mesh.view(), primary, ph, ap);
+            std::printf("\nSpeculation and dynamic fetch: one warp through each of %d slices of %d consecutive rays,\n"
+                        "refills when fewer than 20 lanes hold a ray (refill cost %.1f); speed against aila_while_while\n",
+                        slices, slice_rays, refill);
+            struct Kern {
+                const char* name;
+                bool binder, spec;
+                int threshold;
+            };
+            const Kern kerns[] = {{"aila_while_while", false, false, 1},   {"aila_speculative", false, true, 1},
+                                  {"aila_dynamic_fetch_ww", false, false, 20}, {"aila_dynamic_fetch", false, true, 20},
+                                  {"stackless_binder_ww", true, false, 1},  {"stackless_binder_ww_df", true, false, 20},
+                                  {"stackless_binder_sp_df", true, true, 20}};
+            std::printf("%-24s %10s %10s %10s\n", "kernel", "primary", "ao", "diffuse");
+            double base[3] = {0, 0, 0};
+            for (const Kern& kn : kerns) {
+                double c[3] = {0, 0, 0};
+                for (int t = 0; t < 3; ++t) {
+                    const std::vector<Ray>& rays = t == 0 ? ordered : t == 1 ? ao : diffuse;
+                    const size_t len = std::min(rays.size(), static_cast<size_t>(slice_rays));
+                    for (int q = 0; q < slices; ++q) {
+                        const size_t start = (rays.size() - len) / static_cast<size_t>(std::max(1, slices - 1)) * q;
+                        c[t] += kn.binder ? cost_stream<BinderLane>(b, keys.view(), rays.data() + start, len, kn.spec,
+                                                                    kn.threshold, costs, refill)
+                                          : cost_stream<StackLane>(b, keys.view(), rays.data() + start, len, kn.spec,
+                                                                   kn.threshold, costs, refill);
+                    }
+                    if (&kn == &kerns[0]) base[t] = c[t];
+                }
+                std::printf("%-24s %10.2f %10.2f %10.2f\n", kn.name, base[0] / c[0], base[1] / c[1], base[2] / c[2]);
             }
         }
     } catch (const Error& e) {

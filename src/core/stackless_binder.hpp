@@ -242,11 +242,12 @@ GROVE_HD bool binder_sp_searching(const BinderSpecLane<Cached>& s) {
 
 // One iteration of the warp's inner loop for this lane: a backtrack and a visit, unless the lane
 // is done walking or holds two pairs of leaves.
+// `loads` counts the table probes (the warp model's; null in the kernel).
 template <bool AnyHit, int Cached, class NodeLoader>
 GROVE_HD void binder_sp_step(BinderSpecLane<Cached>& s, const BacktrackKeys& keys, const NodeLoader& load_node,
-                             const RayBoxPre& bpre, float tmin, float hit_t) {
+                             const RayBoxPre& bpre, float tmin, float hit_t, int* loads = nullptr) {
     if (!s.walking || s.b0 < 0) return;
-    if (!s.entered && !binder_backtrack<AnyHit>(s.c, keys, hit_t)) {
+    if (!s.entered && !binder_backtrack<AnyHit>(s.c, keys, hit_t, loads)) {
         s.walking = false;
         return;
     }
