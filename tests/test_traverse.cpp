@@ -351,7 +351,9 @@ TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
     }
     // The ray of the full-size sponza_crytek run (view up, AO ray 7884705) that only the CWBVH
     // found: it misses prim 58507's box face y = 91.4644012 by 2.1e-6, and the float test
-    // accepts it. Appended as the last triangle and ray.
+    // accepts it. Appended as the last triangle and ray. Since the shear multiplies by the
+    // reciprocal the float test accepts its neighbour with dir.x one ulp up instead (missing the
+    // face by 2.09e-6), so that is the ray here.
     {
         const uint32_t base = static_cast<uint32_t>(m.vertices.size());
         m.vertices.push_back({0x1.5cf6fep+6f, 0x1.6ddb8cp+6f, 0x1.25134p+4f});
@@ -360,7 +362,7 @@ TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
         for (uint32_t k = 0; k < 3; ++k) m.indices.push_back(base + k);
         rays.push_back({{-0x1.04282ap+4f, 0x1.6dfecep+6f, 0x1.2479dap+4f},
                         0.0f,
-                        {0x1.47ea46p-1f, -0x1.0a1edep-1f, 0x1.21797cp-1f},
+                        {0x1.47ea48p-1f, -0x1.0a1edep-1f, 0x1.21797cp-1f},
                         50.0f});
     }
     const int64_t nr = static_cast<int64_t>(rays.size());

@@ -151,16 +151,19 @@ GROVE_HD RayTriPre make_ray_tri_pre(const Ray& r) {
         p.kx = p.ky;
         p.ky = t;
     }
-    const float dz = get(r.dir, p.kz);
-    p.sx = get(r.dir, p.kx) / dz;
-    p.sy = get(r.dir, p.ky) / dz;
-    float rx[3] = {0.0f, 0.0f, 0.0f}, ry[3] = {0.0f, 0.0f, 0.0f};
-    rx[p.kx] = 1.0f;
-    rx[p.kz] = -p.sx;
-    ry[p.ky] = 1.0f;
-    ry[p.kz] = -p.sy;
-    p.row_x = {rx[0], rx[1], rx[2]};
-    p.row_y = {ry[0], ry[1], ry[2]};
+    // The shear by the box test's reciprocal (safe_inv is 1 / dz for the largest axis of any
+    // direction that is not all but zero): the same value on every backend, and no division.
+    const float inv_z = get(Vec3{safe_inv(r.dir.x), safe_inv(r.dir.y), safe_inv(r.dir.z)}, p.kz);
+    p.sx = mul_rn(get(r.dir, p.kx), inv_z);
+    p.sy = mul_rn(get(r.dir, p.ky), inv_z);
+    // Selects, not arrays indexed by axis (those go through local memory on the device), held
+    // for the whole traversal.
+    const auto row = [&p](int one, float s) {
+        const auto c = [&](int axis) { return held(axis == one ? 1.0f : (axis == p.kz ? -s : 0.0f)); };
+        return Vec3{c(0), c(1), c(2)};
+    };
+    p.row_x = row(p.kx, p.sx);
+    p.row_y = row(p.ky, p.sy);
     return p;
 }
 

@@ -110,6 +110,19 @@ GROVE_HD double to_double_here(float x) {
 #endif
 }
 
+// A float computed once and held: on the device an opaque move, which ptxas cannot recompute
+// from its inputs where they are used (it would rather redo a chain of selects per triangle than
+// hold a register).
+GROVE_HD float held(float x) {
+#if GROVE_ON_DEVICE
+    float r;
+    asm volatile("mov.b32 %0, %1;" : "=f"(r) : "f"(x));
+    return r;
+#else
+    return x;
+#endif
+}
+
 // fminf/fmaxf on the device (one instruction); on the host a compare, which compiles to
 // minss/maxss where libm's fminf would be a call.
 GROVE_HD float min_f(float a, float b) {
