@@ -92,17 +92,24 @@ template <class NodeLoader>
 __device__ __forceinline__ void inner_step(int32_t& node, int32_t* stack, int& sp, const NodeLoader& ln,
                                            const RayState& s) {
     const BvhNode n = ln(node);
-    float t0, t1;
-    const int mask = test_children(n, s.bpre, s.ray.tmin, s.hit.t, t0, t1);
 #if GROVE_BRANCHLESS_STEP
     // Without a branch on the mask, the child links load with the boxes (ptxas would sink
     // their load into the branch, an L1 round trip more in each step's dependency chain).
-    const bool near1 = mask == 2 || (mask == 3 && t1 < t0);  // ties: child 0 first, as trace_stack
+    // The two hits as predicates, not a mask: fewer instructions for the choice.
+    float t0, t1;
+    const bool h0 = ray_box(s.bpre, n.c0_lo_x, n.c0_hi_x, n.c0_lo_y, n.c0_hi_y, n.c0_lo_z, n.c0_hi_z, s.ray.tmin,
+                            s.hit.t, t0);
+    const bool h1 = ray_box(s.bpre, n.c1_lo_x, n.c1_hi_x, n.c1_lo_y, n.c1_hi_y, n.c1_lo_z, n.c1_hi_z, s.ray.tmin,
+                            s.hit.t, t1);
+    const bool near1 = h1 && (!h0 || t1 < t0);  // ties: child 0 first, as trace_stack
     const int32_t popped = stack[sp];
-    if (mask == 3) stack[++sp] = near1 ? n.child[0] : n.child[1];
-    sp -= mask == 0;
-    node = mask == 0 ? popped : (near1 ? n.child[1] : n.child[0]);
+    if (h0 && h1) stack[++sp] = near1 ? n.child[0] : n.child[1];
+    const bool none = !h0 && !h1;
+    sp -= none;
+    node = none ? popped : (near1 ? n.child[1] : n.child[0]);
 #else
+    float t0, t1;
+    const int mask = test_children(n, s.bpre, s.ray.tmin, s.hit.t, t0, t1);
     if (mask == 0) {
         node = stack[sp--];
         return;
