@@ -158,15 +158,18 @@ GROVE_HD bool binder_visit(BinderCursor<Cached>& c, const NodeLoader& load_node,
     const BvhNode n = load_node(c.node);
     float t0, t1;
     const int mask = test_children(n, bpre, tmin, hit_t, t0, t1);
-    leaf0 = leaf1 = 0;
-    if (mask == 0) return false;
+    // No branch on the mask before the links are used: the next node is a select, so the device
+    // loads the links with the boxes rather than after the box test (an L1 round trip more).
     const HitChildren h = order_hit_children(n, mask, t0, t1, leaf0, leaf1);
-    if (h.other >= 0) c.cache(h.other, h.other_t);
-    if (h.next < 0) return false;
-    c.bits.push(h.other >= 0);
-    c.key = 2 * c.key + static_cast<uint64_t>(h.next_slot);
-    c.node = h.next;
-    return true;
+    if (mask == 0) leaf0 = leaf1 = 0;
+    const bool enter = mask != 0 && h.next >= 0;
+    if (h.other >= 0) c.cache(h.other, h.other_t);  // only where mask == 3
+    if (enter) {
+        c.bits.push(h.other >= 0);
+        c.key = 2 * c.key + static_cast<uint64_t>(h.next_slot);
+    }
+    c.node = enter ? h.next : c.node;
+    return enter;
 }
 
 // On to the newest pending node that the hit so far does not cull (cached flags carry their
