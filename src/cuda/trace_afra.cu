@@ -56,10 +56,7 @@ template <bool AnyHit, class Bits, bool WhileWhile, int Cached>
 __global__ void GROVE_TRACE_BOUNDS stackless_afra_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
-    Ray ray{};
-    RayBoxPre bpre{};
-    RayTriPre tpre{};
-    Hit hit{};
+    RayState r{};
     AfraCursor<Bits, Cached> c;
     int32_t leaf0 = 0, leaf1 = 0, up = 0;  // WhileWhile only
     bool entered = true;                   // WhileWhile: false = backtrack before the next visit
@@ -67,10 +64,7 @@ __global__ void GROVE_TRACE_BOUNDS stackless_afra_df_kernel(KParams p) {
     bool exhausted = false;                // warp-uniform: the counter has passed n
     for (;;) {
         if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
-            ray = load_ray(p.rays, ray_index);
-            bpre = make_ray_box_pre(ray);
-            tpre = make_ray_tri_pre(ray);
-            hit = miss_hit(ray);
+            init_ray(r, load_ray(p.rays, ray_index));
             c = AfraCursor<Bits, Cached>{};
             entered = true;
         }
@@ -78,16 +72,17 @@ __global__ void GROVE_TRACE_BOUNDS stackless_afra_df_kernel(KParams p) {
         // not exhausted always fetches, and lane 0 gets a ray unless base >= n).
         if (!__any_sync(kFull, ray_index >= 0)) break;
         if constexpr (WhileWhile) {
-            if (ray_index >= 0 && !afra_ww_round<AnyHit>(c, ln, lt, ray, bpre, tpre, hit, entered, leaf0, leaf1, up)) {
-                store_hit(p.hits, ray_index, hit);
+            if (ray_index >= 0 &&
+                !afra_ww_round<AnyHit>(c, ln, lt, r.ray, r.bpre, r.tpre, r.hit, entered, leaf0, leaf1, up)) {
+                store_hit(p.hits, ray_index, r.hit);
                 ray_index = -1;
             }
             // the vote on a refill is at the loop head
         } else {
             // Node steps until too few lanes are left (all of them once nothing is left to fetch).
             for (;;) {
-                if (ray_index >= 0 && !stackless_afra_step<AnyHit>(c, ln, lt, ray, bpre, tpre, hit)) {
-                    store_hit(p.hits, ray_index, hit);
+                if (ray_index >= 0 && !stackless_afra_step<AnyHit>(c, ln, lt, r.ray, r.bpre, r.tpre, r.hit)) {
+                    store_hit(p.hits, ray_index, r.hit);
                     ray_index = -1;
                 }
                 const int live = __popc(__ballot_sync(kFull, ray_index >= 0));

@@ -65,20 +65,6 @@ __device__ __forceinline__ bool is_inner(int32_t ref) {
     return static_cast<uint32_t>(ref) < static_cast<uint32_t>(kSentinel);
 }
 
-struct RayState {
-    Ray ray;
-    RayBoxPre bpre;
-    RayTriPre tpre;
-    Hit hit;
-};
-
-__device__ __forceinline__ void init_ray(RayState& s, const Ray& r) {
-    s.ray = r;
-    s.bpre = make_ray_box_pre(r);
-    s.tpre = make_ray_tri_pre(r);
-    s.hit = miss_hit(r);
-}
-
 // On by default (measured 1.5-6% faster on an H100 with the other two forms, 2026-12-14);
 // -DGROVE_BRANCHLESS_STEP=0 builds the branching step.
 #ifndef GROVE_BRANCHLESS_STEP

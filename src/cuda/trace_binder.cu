@@ -46,27 +46,21 @@ template <bool AnyHit>
 __global__ void GROVE_TRACE_BOUNDS stackless_binder_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
-    Ray ray{};
-    RayBoxPre bpre{};
-    RayTriPre tpre{};
-    Hit hit{};
+    RayState r{};
     BinderCursor<kCached> c;
     bool entered = true;      // false: backtrack before the next visit
     int ray_index = -1;       // the lane's ray, -1 = none
     bool exhausted = false;   // warp-uniform: the counter has passed n
     for (;;) {
         if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
-            ray = load_ray(p.rays, ray_index);
-            bpre = make_ray_box_pre(ray);
-            tpre = make_ray_tri_pre(ray);
-            hit = miss_hit(ray);
+            init_ray(r, load_ray(p.rays, ray_index));
             c = BinderCursor<kCached>{};
             entered = true;
         }
         if (!__any_sync(kFull, ray_index >= 0)) break;
         if (ray_index >= 0 &&
-            !binder_ww_round<AnyHit>(c, p.bvh.keys, ln, lt, ray, bpre, tpre, hit, entered)) {
-            store_hit(p.hits, ray_index, hit);
+            !binder_ww_round<AnyHit>(c, p.bvh.keys, ln, lt, r.ray, r.bpre, r.tpre, r.hit, entered)) {
+            store_hit(p.hits, ray_index, r.hit);
             ray_index = -1;
         }
     }
@@ -79,30 +73,24 @@ template <bool AnyHit>
 __global__ void GROVE_TRACE_BOUNDS stackless_binder_sp_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
-    Ray ray{};
-    RayBoxPre bpre{};
-    RayTriPre tpre{};
-    Hit hit{};
+    RayState r{};
     BinderSpecLane<kCached> s;
     int ray_index = -1;
     bool exhausted = false;
     for (;;) {
         if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
-            ray = load_ray(p.rays, ray_index);
-            bpre = make_ray_box_pre(ray);
-            tpre = make_ray_tri_pre(ray);
-            hit = miss_hit(ray);
+            init_ray(r, load_ray(p.rays, ray_index));
             s = BinderSpecLane<kCached>{};
         }
         if (!__any_sync(kFull, ray_index >= 0)) break;
         // Warp-uniform: every lane runs every iteration, those with nothing to do predicated off.
         for (;;) {
-            if (ray_index >= 0) binder_sp_step<AnyHit>(s, p.bvh.keys, ln, bpre, ray.tmin, hit.t);
+            if (ray_index >= 0) binder_sp_step<AnyHit>(s, p.bvh.keys, ln, r.bpre, r.ray.tmin, r.hit.t);
             if (!__any_sync(kFull, ray_index >= 0 && binder_sp_searching(s))) break;
         }
         // The postponed leaves, per lane (no warp operations).
-        if (ray_index >= 0 && !binder_sp_leaves<AnyHit>(s, lt, ray, tpre, hit)) {
-            store_hit(p.hits, ray_index, hit);
+        if (ray_index >= 0 && !binder_sp_leaves<AnyHit>(s, lt, r.ray, r.tpre, r.hit)) {
+            store_hit(p.hits, ray_index, r.hit);
             ray_index = -1;
         }
     }
