@@ -42,54 +42,39 @@ __global__ void GROVE_TRACE_BOUNDS stackless_binder_kernel(KParams p) {
         store_hit(p.hits, i, trace_stackless_binder_ww<AnyHit, kCached>(p.bvh.keys, ln, lt, load_ray(p.rays, i)));
 }
 
-template <bool AnyHit>
+// Dynamic fetch: the empty lanes refill at the loop head (warp-uniform) once fewer than
+// kFetchThreshold hold a ray. Speculative (stackless_binder_sp_df): the inner loop runs while
+// any lane still searches for its first leaves (the lane's parts are the core's BinderSpecLane,
+// binder_sp_step, binder_sp_leaves), then each lane tests what it postponed; else
+// (stackless_binder_ww_df) one while-while round per lane, on the same lane state's cursor.
+template <bool AnyHit, bool Speculative>
 __global__ void GROVE_TRACE_BOUNDS stackless_binder_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     RayState r{};
-    BinderCursor<kCached> c;
-    bool entered = true;      // false: backtrack before the next visit
+    BinderSpecLane<kCached> s;
     int ray_index = -1;       // the lane's ray, -1 = none
     bool exhausted = false;   // warp-uniform: the counter has passed n
-    for (;;) {
-        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
-            init_ray(r, load_ray(p.rays, ray_index));
-            c = BinderCursor<kCached>{};
-            entered = true;
-        }
-        if (!__any_sync(kFull, ray_index >= 0)) break;
-        if (ray_index >= 0 &&
-            !binder_ww_round<AnyHit>(c, p.bvh.keys, ln, lt, r.ray, r.bpre, r.tpre, r.hit, entered)) {
-            store_hit(p.hits, ray_index, r.hit);
-            ray_index = -1;
-        }
-    }
-}
-
-
-// Speculative while-while rounds with dynamic fetch (stackless_binder_sp_df): the lane's parts
-// are the core's (BinderSpecLane, binder_sp_step, binder_sp_leaves); the votes are here.
-template <bool AnyHit>
-__global__ void GROVE_TRACE_BOUNDS stackless_binder_sp_df_kernel(KParams p) {
-    const LdgNodeLoader ln{p.bvh.nodes};
-    const LdgTriLoader lt{p.bvh.tris};
-    RayState r{};
-    BinderSpecLane<kCached> s;
-    int ray_index = -1;
-    bool exhausted = false;
     for (;;) {
         if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
             init_ray(r, load_ray(p.rays, ray_index));
             s = BinderSpecLane<kCached>{};
         }
         if (!__any_sync(kFull, ray_index >= 0)) break;
-        // Warp-uniform: every lane runs every iteration, those with nothing to do predicated off.
-        for (;;) {
-            if (ray_index >= 0) binder_sp_step<AnyHit>(s, p.bvh.keys, ln, r.bpre, r.ray.tmin, r.hit.t);
-            if (!__any_sync(kFull, ray_index >= 0 && binder_sp_searching(s))) break;
+        bool more;
+        if constexpr (Speculative) {
+            // Warp-uniform: every lane runs every iteration, those with nothing to do predicated off.
+            for (;;) {
+                if (ray_index >= 0) binder_sp_step<AnyHit>(s, p.bvh.keys, ln, r.bpre, r.ray.tmin, r.hit.t);
+                if (!__any_sync(kFull, ray_index >= 0 && binder_sp_searching(s))) break;
+            }
+            // The postponed leaves, per lane (no warp operations).
+            more = ray_index < 0 || binder_sp_leaves<AnyHit>(s, lt, r.ray, r.tpre, r.hit);
+        } else {
+            more = ray_index < 0 ||
+                   binder_ww_round<AnyHit>(s.c, p.bvh.keys, ln, lt, r.ray, r.bpre, r.tpre, r.hit, s.entered);
         }
-        // The postponed leaves, per lane (no warp operations).
-        if (ray_index >= 0 && !binder_sp_leaves<AnyHit>(s, lt, r.ray, r.tpre, r.hit)) {
+        if (!more) {
             store_hit(p.hits, ray_index, r.hit);
             ray_index = -1;
         }
@@ -98,19 +83,15 @@ __global__ void GROVE_TRACE_BOUNDS stackless_binder_sp_df_kernel(KParams p) {
 
 using KernelFn = void (*)(KParams);
 
-template <bool DynamicFetch>
+template <bool DynamicFetch, bool Speculative = false>
 struct Tag {
-    static constexpr const char* name = DynamicFetch ? "stackless_binder_ww_df" : "stackless_binder_ww";
+    static constexpr const char* name = Speculative    ? "stackless_binder_sp_df"
+                                        : DynamicFetch ? "stackless_binder_ww_df"
+                                                       : "stackless_binder_ww";
     static constexpr bool persistent = DynamicFetch;
     template <bool A>
-    static constexpr KernelFn kernel = DynamicFetch ? stackless_binder_df_kernel<A> : stackless_binder_kernel<A>;
-};
-
-struct SpeculativeDf {
-    static constexpr const char* name = "stackless_binder_sp_df";
-    static constexpr bool persistent = true;
-    template <bool A>
-    static constexpr KernelFn kernel = stackless_binder_sp_df_kernel<A>;
+    static constexpr KernelFn kernel =
+        DynamicFetch ? stackless_binder_df_kernel<A, Speculative> : stackless_binder_kernel<A>;
 };
 
 template <class T>
@@ -124,7 +105,7 @@ TraceLaunch launch(const TraceArgs& a) {
 void register_binder_kernels(KernelList& out) {
     out.push_back({Tag<false>::name, launch<Tag<false>>, false, false, false, true});
     out.push_back({Tag<true>::name, launch<Tag<true>>, false, false, false, true});
-    out.push_back({SpeculativeDf::name, launch<SpeculativeDf>, false, false, false, true});
+    out.push_back({Tag<true, true>::name, launch<Tag<true, true>>, false, false, false, true});
 }
 
 }  // namespace grove::cuda
