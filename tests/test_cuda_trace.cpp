@@ -209,7 +209,7 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
         if (levels <= 65) cuda::attach_backtrack_keys(d);  // 64-bit path keys
         for (const char* k : {"stackless_np", "stackless_df", "stackless_afra", "stackless_afra_df",
                               "stackless_afra_ww", "stackless_afra_ww_df", "stackless_binder_ww",
-                              "stackless_binder_ww_df", "stackless_binder_sp_df"}) {
+                              "stackless_binder_ww_df", "stackless_binder_sp_df", "stackless_binder_packet"}) {
             SCOPED_TRACE(std::string(k) + (comb ? ", comb" : ", caterpillar") + " of depth " + std::to_string(levels));
             const bool afra = std::string(k).rfind("stackless_afra", 0) == 0;
             const bool binder = std::string(k).rfind("stackless_binder", 0) == 0;

@@ -26,9 +26,7 @@ void check_against_brute_force(const Mesh& m, const BuildConfig& cfg, int64_t nr
     const std::vector<Ray> rays = test::random_rays(m, nrays, seed);
     std::vector<Hit> ref(nrays), ref_any(nrays);
     trace_brute_force(m.view(), rays.data(), ref.data(), nrays, false);
-    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
-                        CpuKernel::stackless_binder}) {
+    for (CpuKernel k : test::all_cpu_kernels) {
         SCOPED_TRACE(std::string(to_string(k)) + " on " + m.name + " " + to_string(cfg.builder));
         std::vector<Hit> got(nrays), any(nrays);
         trace_cpu(bvh.view(), rays.data(), got.data(), nrays, false, k);
@@ -76,9 +74,7 @@ TEST(Traverse, SingleTriangleAndDegenerates) {
         {{0.25f, 0.25f, -1}, 0, {0, 0, 1}, 0.5f},      // too short
         {{0.25f, 0.25f, -1}, 2, {0, 0, 1}, 5},         // starts past it
     };
-    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                        CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
-                        CpuKernel::stackless_binder}) {
+    for (CpuKernel k : test::all_cpu_kernels) {
         std::vector<Hit> h(rays.size());
         trace_cpu(bvh.view(), rays.data(), h.data(), static_cast<int64_t>(rays.size()), false, k);
         EXPECT_EQ(h[0].prim, 0);
@@ -376,9 +372,7 @@ TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
         BuildConfig cfg;
         cfg.builder = builder;
         const HostBvh bvh = build_bvh_cpu(m.view(), cfg);
-        for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                            CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
-                        CpuKernel::stackless_binder}) {
+        for (CpuKernel k : test::all_cpu_kernels) {
             SCOPED_TRACE(std::string(to_string(k)) + " " + to_string(builder));
             std::vector<Hit> got(nr), any(nr);
             trace_cpu(bvh.view(), rays.data(), got.data(), nr, false, k);
@@ -416,9 +410,7 @@ TEST(Traverse, StandardSceneKernelsAgree) {
                 trace_cpu(b_l.view(), rays.data(), closest.data(), n, false, CpuKernel::stack);
                 for (const HostBvh* b : {&b_l, &b_s, &b_b})
                     for (CpuKernel k :
-                         {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stack_bvh4, CpuKernel::ylitie_cwbvh,
-                          CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
-                        CpuKernel::stackless_binder}) {
+                         test::all_cpu_kernels) {
                         SCOPED_TRACE(std::string(name) + " view " + std::to_string(v) + " " + to_string(type) + " " +
                                      to_string(k) + (b == &b_s ? " sah" : (b == &b_b ? " sbvh" : " lbvh")));
                         std::vector<Hit> got(n), any(n);
@@ -775,8 +767,11 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
         std::vector<Hit> ref(rays.size()), got(rays.size()), any(rays.size());
         const int64_t nr = static_cast<int64_t>(rays.size());
         trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
-        for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder}) {
-            if (k == CpuKernel::stackless_binder && afra_edges_needed(levels) > binder_max_edges) continue;
+        for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder,
+                            CpuKernel::stackless_binder_packet}) {
+            if ((k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet) &&
+                afra_edges_needed(levels) > binder_max_edges)
+                continue;
             SCOPED_TRACE(std::string(to_string(k)) + ", " + shape + " of depth " + std::to_string(levels));
             trace_cpu(b.view(), rays.data(), got.data(), nr, false, k);
             EXPECT_TRUE(test::same_closest(m, rays, ref, got));

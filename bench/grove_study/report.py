@@ -44,7 +44,7 @@ from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 
 from grove_study import check, stats  # noqa: E402
 
-STACK_PREFIXES = ("aila_",)
+STACK_PREFIXES = ("aila_", "gunther_")  # gunther_packet: a warp-packet stack
 STACK_NAMES = ("core_stack", "stack", "while_while")
 STACKLESS_NAMES = ("core_stackless",)
 WIDE_PREFIXES = ("ylitie_",)  # wide-BVH kernels, beyond the seed

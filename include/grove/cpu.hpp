@@ -32,8 +32,11 @@ void validate_bvh(const BvhView& bvh, const MeshView& mesh, bool spatial_splits 
 // no stack); trees of up to 130 levels.
 // stackless_binder: Binder & Keller's variant of it, backtracking through a table of path keys
 // (bvh.keys, else built per call) instead of the parent links; trees of up to 65 levels.
+// gunther_packet, stackless_binder_packet: packets of 32 consecutive rays walking the tree
+// together (src/core/packet.hpp, the GPU's warp kernels of those names run in a loop), with a
+// packet stack or stackless with Binder & Keller's keys.
 enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest, brute_force, stackless_afra,
-                       stackless_binder };
+                       stackless_binder, gunther_packet, stackless_binder_packet };
 const char* to_string(CpuKernel k);
 CpuKernel parse_cpu_kernel(const std::string& s);
 

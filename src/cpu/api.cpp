@@ -25,7 +25,7 @@ Device default_device() { return cuda_available() ? Device::cuda : Device::cpu; 
 std::vector<std::string> kernel_names(Device d) {
     if (d == Device::cuda) return cuda_kernel_names();
     return {"stack", "stackless_hapala", "stackless_afra", "stackless_binder", "stack_bvh4", "ylitie_cwbvh",
-            "ylitie_cwbvh_nearest"};
+            "ylitie_cwbvh_nearest", "gunther_packet", "stackless_binder_packet"};
 }
 
 namespace {
@@ -51,7 +51,7 @@ struct CpuAccel final : Accel::Impl {
             std::call_once(wide_once, [&] { wide = collapse_cwbvh(v); });
             v.wide = wide.view();
         }
-        if (k == CpuKernel::stackless_binder) {
+        if (k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet) {
             std::call_once(keys_once, [&] { keys = build_backtrack_keys(v); });
             v.keys = keys.view();
         }

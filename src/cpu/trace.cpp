@@ -1,10 +1,12 @@
 // CPU traversal: the shared stack and stackless bodies, and the brute-force reference.
+#include <algorithm>
 #include <cmath>
 #include <string>
 
 #include "grove/cpu.hpp"
 #include "grove/error.hpp"
 #include "src/core/lbvh.hpp"
+#include "src/core/packet.hpp"
 #include "src/core/stackless_afra.hpp"
 #include "src/core/stackless_binder.hpp"
 #include "src/core/traverse.hpp"
@@ -21,6 +23,8 @@ const char* to_string(CpuKernel k) {
         case CpuKernel::brute_force: return "brute_force";
         case CpuKernel::stackless_afra: return "stackless_afra";
         case CpuKernel::stackless_binder: return "stackless_binder";
+        case CpuKernel::gunther_packet: return "gunther_packet";
+        case CpuKernel::stackless_binder_packet: return "stackless_binder_packet";
         default: return "stack";
     }
 }
@@ -32,8 +36,12 @@ CpuKernel parse_cpu_kernel(const std::string& s) {
     if (s == "ylitie_cwbvh_nearest") return CpuKernel::ylitie_cwbvh_nearest;
     if (s == "stackless_afra") return CpuKernel::stackless_afra;
     if (s == "stackless_binder") return CpuKernel::stackless_binder;
+    if (s == "gunther_packet") return CpuKernel::gunther_packet;
+    if (s == "stackless_binder_packet") return CpuKernel::stackless_binder_packet;
     if (s == "brute" || s == "brute_force") return CpuKernel::brute_force;
-    throw Error("unknown CPU kernel '" + s + "' (expected stack, stackless_hapala, stackless_afra, stackless_binder, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest or brute_force)");
+    throw Error("unknown CPU kernel '" + s +
+                "' (expected stack, stackless_hapala, stackless_afra, stackless_binder, stack_bvh4, ylitie_cwbvh, "
+                "ylitie_cwbvh_nearest, gunther_packet, stackless_binder_packet or brute_force)");
 }
 
 void validate_rays(const Ray* rays, int64_t n) {
@@ -60,7 +68,7 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
         else trace_cpu_cwbvh(collapse_cwbvh(bvh).view(), rays, hits, n, any_hit, nearest);
         return;
     }
-    if (kernel == CpuKernel::stack && bvh.depth > traversal_stack_size + 1)
+    if ((kernel == CpuKernel::stack || kernel == CpuKernel::gunther_packet) && bvh.depth > traversal_stack_size + 1)
         throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds the stack kernels' limit of " +
                     std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
     const DirectNodeLoader ln{bvh.nodes};
@@ -79,6 +87,26 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
         if (!fits)
             throw Error("BVH depth " + std::to_string(bvh.depth) + " exceeds stackless_afra's limit of " +
                         std::to_string(BitStack128::capacity + 2) + "; use stackless_hapala");
+        return;
+    }
+    if (kernel == CpuKernel::gunther_packet || kernel == CpuKernel::stackless_binder_packet) {
+        // packets of 32 consecutive rays, as the GPU's warps
+        const bool stackless = kernel == CpuKernel::stackless_binder_packet;
+        HostBacktrackKeys own;
+        if (stackless && !bvh.keys.slots) own = build_backtrack_keys(bvh);
+        const BacktrackKeys keys = bvh.keys.slots ? bvh.keys : own.view();
+        cpu::for_each_index(
+            (n + packet_size - 1) / packet_size,
+            [&](int64_t p) {
+                const int64_t first = p * packet_size;
+                const int count = static_cast<int>(std::min<int64_t>(packet_size, n - first));
+                const BacktrackKeys* k = stackless ? &keys : nullptr;
+                if (any_hit)
+                    trace_host_packet<true>(k, ln, lt, rays + first, hits + first, count);
+                else
+                    trace_host_packet<false>(k, ln, lt, rays + first, hits + first, count);
+            },
+            8);
         return;
     }
     if (kernel == CpuKernel::stackless_binder) {  // the attached table, else one built here

@@ -20,6 +20,7 @@ const KernelList& kernel_registry() {
         register_ylitie_kernels(k);
         register_afra_kernels(k);
         register_binder_kernels(k);
+        register_packet_kernels(k);
         // The first is the default: Aila & Laine's dynamic fetch, the fastest kernel on every AO
         // and diffuse cell of the seed study's ten scenes and within 9% of the fastest binary
         // kernel on primary rays; 1.13-2.08x core_stack, the default before (H100, 2026-12-14).

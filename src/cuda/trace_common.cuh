@@ -61,6 +61,7 @@ void register_hapala_kernels(KernelList& out);  // trace_hapala.cu
 void register_ylitie_kernels(KernelList& out);  // trace_ylitie.cu
 void register_afra_kernels(KernelList& out);    // trace_afra.cu
 void register_binder_kernels(KernelList& out);  // trace_binder.cu
+void register_packet_kernels(KernelList& out);  // trace_packet.cu
 
 // Read-only loads through the non-coherent path, as four / three 16-byte loads.
 struct LdgNodeLoader {
