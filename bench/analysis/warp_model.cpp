@@ -22,6 +22,7 @@
 
 #include "grove/grove.hpp"
 #include "src/core/stackless_afra.hpp"
+#include "src/core/packet.hpp"
 #include "src/core/stackless_binder.hpp"
 
 using namespace grove;
@@ -219,50 +220,26 @@ double lane_work(const Steps& s, const Costs& k) {
     return w;
 }
 
-// Warp-packet traversal: node visits and triangle rounds of the whole warp.
-void packet(const HostBvh& b, const std::vector<Ray>& rays, int& visits, int& tri_rounds) {
-    const size_t w = rays.size();
-    std::vector<RayBoxPre> bp(w);
-    std::vector<RayTriPre> tp(w);
-    std::vector<Hit> hit(w);
-    for (size_t i = 0; i < w; ++i) {
-        bp[i] = make_ray_box_pre(rays[i]);
-        tp[i] = make_ray_tri_pre(rays[i]);
-        hit[i] = miss_hit(rays[i]);
+// Warp-packet traversal (src/core/packet.hpp, the GPU's gunther_packet or, with keys,
+// stackless_binder_packet, run on the host): the packet's node visits and triangle rounds (each
+// a triangle that the packet's rays test together).
+struct CountingTriLoader {
+    const PackedTri* tris;
+    int* loads;
+    void operator()(int32_t i, Vec3& v0, Vec3& v1, Vec3& v2, int32_t& prim) const {
+        ++*loads;
+        DirectTriLoader{tris}(i, v0, v1, v2, prim);
     }
-    const DirectTriLoader lt{b.tris.data()};
-    std::vector<int32_t> stack{0};
-    while (!stack.empty()) {
-        const BvhNode& n = b.nodes[stack.back()];
-        stack.pop_back();
-        ++visits;
-        std::vector<int> masks(w);
-        bool want[2] = {false, false};
-        int vote0 = 0;  // lanes that would take child 0 first, minus those that would take child 1
-        for (size_t i = 0; i < w; ++i) {
-            float t0, t1;
-            const int m = test_children_scalar(n, bp[i], rays[i].tmin, hit[i].t, t0, t1);
-            masks[i] = m;
-            want[0] |= (m & 1) != 0;
-            want[1] |= (m & 2) != 0;
-            vote0 += m == 3 ? (t0 <= t1 ? 1 : -1) : m == 1 ? 1 : m == 2 ? -1 : 0;
-        }
-        const int first = vote0 >= 0 ? 0 : 1;
-        int32_t inner[2];
-        int k = 0;
-        for (int side : {first, 1 - first}) {
-            if (!want[side]) continue;
-            const int32_t r = n.child[side];
-            if (!is_leaf_ref(r)) {
-                inner[k++] = r;
-                continue;
-            }
-            tri_rounds += leaf_count(r);
-            for (size_t i = 0; i < w; ++i)
-                if ((masks[i] >> side) & 1) intersect_leaf<false>(r, lt, rays[i], tp[i], hit[i]);
-        }
-        for (int s = k - 1; s >= 0; --s) stack.push_back(inner[s]);
-    }
+};
+void packet(const HostBvh& b, const HostBacktrackKeys* keys, const std::vector<Ray>& rays, int& visits,
+            int& tri_rounds) {
+    int tri_loads = 0;
+    const CountingLoader ln{b.nodes.data(), &visits};
+    const CountingTriLoader lt{b.tris.data(), &tri_loads};
+    std::vector<Hit> hits(rays.size());
+    const BacktrackKeys k = keys ? keys->view() : BacktrackKeys{};
+    trace_host_packet<false>(keys ? &k : nullptr, ln, lt, rays.data(), hits.data(), static_cast<int>(rays.size()));
+    tri_rounds += tri_loads / static_cast<int>(rays.size());  // closest hit: every lane tests each one
 }
 
 
@@ -467,10 +444,11 @@ int main(int argc, char** argv) {
                     builder.c_str(), leaf, view, width, height, every);
 
         std::printf("Primary rays, per warp: per-ray traversal against a warp packet\n");
-        std::printf("%-10s %20s %20s %20s\n", "warp", "mean lane nodes/tris", "slowest lane", "packet visits/rounds");
+        std::printf("%-10s %20s %20s %20s %20s\n", "warp", "mean lane nodes/tris", "slowest lane",
+                    "packet visits/rounds", "stackless packet");
         for (const bool tiles : {false, true}) {
             const int tw = tiles ? 8 : 32, th = tiles ? 4 : 1;
-            double mean_n = 0, mean_t = 0, max_n = 0, max_t = 0, pk_n = 0, pk_t = 0;
+            double mean_n = 0, mean_t = 0, max_n = 0, max_t = 0, pk_n = 0, pk_t = 0, pb_n = 0, pb_t = 0;
             int warps = 0;
             for (int y = 0; y + th <= height; y += th)
                 for (int x = 0; x + tw <= width; x += tw) {
@@ -487,16 +465,20 @@ int main(int argc, char** argv) {
                         mn = std::max(mn, nl);
                         mt = std::max(mt, tt);
                     }
-                    int pv = 0, pr = 0;
-                    packet(b, w, pv, pr);
+                    int pv = 0, pr = 0, bv = 0, br = 0;
+                    packet(b, nullptr, w, pv, pr);
+                    packet(b, &keys, w, bv, br);
+                    pb_n += bv;
+                    pb_t += br;
                     max_n += mn;
                     max_t += mt;
                     pk_n += pv;
                     pk_t += pr;
                     ++warps;
                 }
-            std::printf("%-10s %9.1f / %-9.1f %9.1f / %-9.1f %9.1f / %-9.1f\n", tiles ? "8x4 tile" : "32x1 row",
-                        mean_n / warps, mean_t / warps, max_n / warps, max_t / warps, pk_n / warps, pk_t / warps);
+            std::printf("%-10s %9.1f / %-9.1f %9.1f / %-9.1f %9.1f / %-9.1f %9.1f / %-9.1f\n",
+                        tiles ? "8x4 tile" : "32x1 row", mean_n / warps, mean_t / warps, max_n / warps, max_t / warps,
+                        pk_n / warps, pk_t / warps, pb_n / warps, pb_t / warps);
         }
 
         std::vector<Hit> ph(primary.size());
