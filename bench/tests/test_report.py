@@ -104,6 +104,9 @@ def test_kernel_families():
     assert report.kernel_family("stackless_sp_tex") == "stackless"
     assert report.kernel_family("core_stackless") == "stackless"
     assert report.kernel_family("ylitie_cwbvh") == "wide"
+    # warp packets go by their state: a packet stack, or stackless
+    assert report.kernel_family("gunther_packet") == "stack"
+    assert report.kernel_family("stackless_binder_packet") == "stackless"
     assert report.kernel_family("stack_bvh4") == "wide"
     assert report.kernel_family("brute_force") == "other"
 
