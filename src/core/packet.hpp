@@ -104,14 +104,15 @@ GROVE_HD int packet_popc(uint32_t x) {
 // child 1 goes first (most of the rays that hit a child reach child 1 first; ties: child 0,
 // as trace_stack).
 struct PacketChoice {
-    int mask;
+    uint32_t b0, b1;  // the rays that hit child 0, child 1
     bool first1;
+    GROVE_HD int mask() const { return (b0 ? 1 : 0) | (b1 ? 2 : 0); }
 };
 template <class Warp>
 GROVE_HD PacketChoice packet_vote(Warp& w) {
     const uint32_t b0 = w.ballot([](const PacketLane& l) { return l.h0; });
     const uint32_t b1 = w.ballot([](const PacketLane& l) { return l.h1; });
-    PacketChoice c{(b0 ? 1 : 0) | (b1 ? 2 : 0), b0 == 0};
+    PacketChoice c{b0, b1, b0 == 0};
     if (b0 & b1) {
         const uint32_t pref1 = w.ballot([](const PacketLane& l) { return l.h1 && (!l.h0 || l.t1 < l.t0); });
         c.first1 = 2 * packet_popc(pref1) > packet_popc(b0 | b1);
@@ -138,8 +139,8 @@ GROVE_HD void trace_packet_stack(Warp& w, const NodeLoader& load_node, const Tri
             const BvhNode n = load_node(node);
             w.each([&](PacketLane& l) { packet_test(l, n); });
             const PacketChoice c = packet_vote(w);
-            if (c.mask) {
-                if (c.mask == 3) {
+            if (c.b0 | c.b1) {
+                if (c.b0 && c.b1) {
                     const int later = c.first1 ? 0 : 1;
                     w.each([&](PacketStackLane& l) { l.st[sp] = packet_entry(l, later); });
                     stack[sp++] = later ? n.child[1] : n.child[0];
@@ -177,7 +178,8 @@ GROVE_HD void trace_packet_binder(Warp& w, const BacktrackKeys& keys, const Node
         const PacketChoice c = packet_vote(w);
         int32_t leaf0 = 0, leaf1 = 0;
         HitChildren h;
-        if (c.mask) h = order_hit_children(n, c.mask, c.first1 ? 1.0f : 0.0f, c.first1 ? 0.0f : 1.0f, leaf0, leaf1);
+        if (c.b0 | c.b1)
+            h = order_hit_children(n, c.mask(), c.first1 ? 1.0f : 0.0f, c.first1 ? 0.0f : 1.0f, leaf0, leaf1);
         if (h.other >= 0) {  // flagged; cached with each ray's entry distance (static indices only)
 #if GROVE_ON_DEVICE
 #pragma unroll
