@@ -156,7 +156,8 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
         for (const char* g : {"soup", "terrain", "hairball"}) {
             const std::string spec = std::string(g) + ":5000:" + std::to_string(seed);
             const Mesh m = generate_from_spec(spec);
-            const std::vector<Ray> rays = test::random_rays(m, 20000, seed);
+            // Not a multiple of 32: the last warp of every kernel runs with lanes to spare.
+            const std::vector<Ray> rays = test::random_rays(m, 20000 - seed, seed);
             std::vector<Hit> ref(rays.size());
             trace_brute_force(m.view(), rays.data(), ref.data(), static_cast<int64_t>(rays.size()), false);
             cuda::DeviceMesh dm(m.view());

@@ -54,10 +54,11 @@ TEST(Traverse, RandomScenesAgainstBruteForce) {
             sah.builder = Builder::sah;
             sbvh.builder = Builder::sbvh;
             sbvh.sbvh_alpha = 0.0f;  // split wherever it pays, so that many triangles have parts
-            check_against_brute_force(m, lbvh, 12000, seed);
-            check_against_brute_force(m, fused, 4000, seed + 100);
-            check_against_brute_force(m, sah, 4000, seed + 200);
-            check_against_brute_force(m, sbvh, 4000, seed + 300);
+            // Counts that are not multiples of 32: the packet kernels' last packet is partial.
+            check_against_brute_force(m, lbvh, 11999, seed);
+            check_against_brute_force(m, fused, 4001, seed + 100);
+            check_against_brute_force(m, sah, 3997, seed + 200);
+            check_against_brute_force(m, sbvh, 4005, seed + 300);
         }
     }
 }
