@@ -100,7 +100,11 @@ def test_any_hit_matches_reference(device, case):
     check_any(v, ix, org, d, lo, hi, occ)
 
 
-@given(case=cases(), kernel=st.sampled_from(["stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest", "stackless_afra", "stackless_binder", "brute_force"]))
+CPU_KERNELS = ["stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest", "stackless_afra",
+               "stackless_binder", "gunther_packet", "stackless_binder_packet", "brute_force"]
+
+
+@given(case=cases(), kernel=st.sampled_from(CPU_KERNELS))
 def test_cpu_kernels_match_reference(case, kernel):
     v, ix, (org, d, tmin, tmax), cfg = case
     bvh = grove.build(grove.Mesh(v, ix), device="cpu", **cfg)
@@ -172,3 +176,8 @@ def test_seeded_generated_scene(device):
     assert (hits.prim >= 0).any()
     scale = 1e-3 * scene.diagonal
     check_closest(v, ix, rays[:, :3], rays[:, 4:7], rays[:, 3], rays[:, 7], hits, scale=scale)
+
+
+def test_every_cpu_kernel_is_checked():
+    # A CPU kernel added to the library must join CPU_KERNELS (and so the check above).
+    assert set(grove.kernel_names("cpu")) <= set(CPU_KERNELS)
