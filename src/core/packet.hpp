@@ -29,11 +29,7 @@ namespace grove {
 constexpr int packet_size = 32;
 constexpr int packet_cache = 4;  // flags with per-ray distances in trace_packet_binder
 
-struct PacketLane {
-    Ray ray{};
-    RayBoxPre bpre{};
-    RayTriPre tpre{};
-    Hit hit{};
+struct PacketLane : RayState {
     bool live = false;            // holds a ray that still looks (any hit: has found none); votes only then
     bool h0 = false, h1 = false;  // the current node's children, as this ray tests them
     float t0 = 0.0f, t1 = 0.0f;
@@ -51,10 +47,7 @@ struct PacketBinderLane : PacketLane {
 };
 
 GROVE_HD void packet_init(PacketLane& l, const Ray& r, bool valid) {
-    l.ray = r;
-    l.bpre = make_ray_box_pre(r);
-    l.tpre = make_ray_tri_pre(r);
-    l.hit = miss_hit(r);
+    init_ray(l, r);
     l.live = valid;
 }
 
@@ -80,12 +73,9 @@ GROVE_HD float packet_no_entry() { return NAN; }
 
 // This ray's test of the packet's node.
 GROVE_HD void packet_test(PacketLane& l, const BvhNode& n) {
-    const bool h0 =
-        ray_box(l.bpre, n.c0_lo_x, n.c0_hi_x, n.c0_lo_y, n.c0_hi_y, n.c0_lo_z, n.c0_hi_z, l.ray.tmin, l.hit.t, l.t0);
-    const bool h1 =
-        ray_box(l.bpre, n.c1_lo_x, n.c1_hi_x, n.c1_lo_y, n.c1_hi_y, n.c1_lo_z, n.c1_hi_z, l.ray.tmin, l.hit.t, l.t1);
-    l.h0 = h0 && l.live;
-    l.h1 = h1 && l.live;
+    const int mask = test_children(n, l.bpre, l.ray.tmin, l.hit.t, l.t0, l.t1);
+    l.h0 = (mask & 1) && l.live;
+    l.h1 = (mask & 2) && l.live;
 }
 // This ray's entry distance into child `slot` (NaN where it missed it).
 GROVE_HD float packet_entry(const PacketLane& l, int slot) {

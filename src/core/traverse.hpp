@@ -134,6 +134,21 @@ inline bool intersect_leaf(int32_t ref, const DirectTriLoader& lt, const Ray& ra
 
 GROVE_HD Hit miss_hit(const Ray& ray) { return {ray.tmax, -1, 0.0f, 0.0f}; }
 
+// A ray and what a traversal keeps of it: the GPU's warp kernels hold one per lane (the
+// dynamic-fetch kernels refill it), the packet traversals one per ray of the packet.
+struct RayState {
+    Ray ray;
+    RayBoxPre bpre;
+    RayTriPre tpre;
+    Hit hit;
+};
+GROVE_HD void init_ray(RayState& s, const Ray& r) {
+    s.ray = r;
+    s.bpre = make_ray_box_pre(r);
+    s.tpre = make_ray_tri_pre(r);
+    s.hit = miss_hit(r);
+}
+
 // Tests both children of a node; returns a mask (bit k: child k hit) and their entry distances.
 GROVE_HD int test_children_scalar(const BvhNode& n, const RayBoxPre& pre, float tmin, float tmax, float& t0,
                                   float& t1) {

@@ -130,18 +130,4 @@ __device__ __forceinline__ void store_hit(Hit* hits, int64_t i, const Hit& h) {
     reinterpret_cast<float4*>(hits)[i] = make_float4(h.t, __int_as_float(h.prim), h.u, h.v);
 }
 
-// A lane's ray and what its traversal keeps of it (the dynamic-fetch kernels refill it).
-struct RayState {
-    Ray ray;
-    RayBoxPre bpre;
-    RayTriPre tpre;
-    Hit hit;
-};
-__device__ __forceinline__ void init_ray(RayState& s, const Ray& r) {
-    s.ray = r;
-    s.bpre = make_ray_box_pre(r);
-    s.tpre = make_ray_tri_pre(r);
-    s.hit = miss_hit(r);
-}
-
 }  // namespace grove::cuda
