@@ -98,15 +98,36 @@ struct PacketChoice {
     bool first1;
     GROVE_HD int mask() const { return (b0 ? 1 : 0) | (b1 ? 2 : 0); }
 };
+#ifndef GROVE_PACKET_ORDER
+#define GROVE_PACKET_ORDER 0
+#endif
+// The packet's direction signs (bit a: most of its rays point down axis a), for the split-axis
+// order (GROVE_PACKET_ORDER 1: Günther et al.'s, near child first along the node's split axis).
 template <class Warp>
-GROVE_HD PacketChoice packet_vote(Warp& w) {
+GROVE_HD uint32_t packet_signs(Warp& w) {
+    const uint32_t live = w.ballot([](const PacketLane& l) { return l.live; });
+    const int half = packet_popc(live);
+    uint32_t s = 0;
+    if (2 * packet_popc(w.ballot([](const PacketLane& l) { return l.live && l.ray.dir.x < 0.0f; })) > half) s |= 1;
+    if (2 * packet_popc(w.ballot([](const PacketLane& l) { return l.live && l.ray.dir.y < 0.0f; })) > half) s |= 2;
+    if (2 * packet_popc(w.ballot([](const PacketLane& l) { return l.live && l.ray.dir.z < 0.0f; })) > half) s |= 4;
+    return s;
+}
+template <class Warp>
+GROVE_HD PacketChoice packet_vote(Warp& w, const BvhNode& n, uint32_t signs) {
     const uint32_t b0 = w.ballot([](const PacketLane& l) { return l.h0; });
     const uint32_t b1 = w.ballot([](const PacketLane& l) { return l.h1; });
     PacketChoice c{b0, b1, b0 == 0};
+#if GROVE_PACKET_ORDER == 1
+    if (b0 & b1) c.first1 = low_child_is_1(n.axis_info) != (((signs >> axis_of(n.axis_info)) & 1) != 0);
+#else
+    (void)n;
+    (void)signs;
     if (b0 & b1) {
         const uint32_t pref1 = w.ballot([](const PacketLane& l) { return l.h1 && (!l.h0 || l.t1 < l.t0); });
         c.first1 = 2 * packet_popc(pref1) > packet_popc(b0 | b1);
     }
+#endif
     return c;
 }
 
@@ -124,11 +145,12 @@ GROVE_HD void trace_packet_stack(Warp& w, const NodeLoader& load_node, const Tri
     int32_t stack[traversal_stack_size];  // the packet's: the same in every lane
     int sp = 0;
     int32_t node = 0;
+    const uint32_t signs = GROVE_PACKET_ORDER == 1 ? packet_signs(w) : 0u;
     for (;;) {
         if (!is_leaf_ref(node)) {
             const BvhNode n = load_node(node);
             w.each([&](PacketLane& l) { packet_test(l, n); });
-            const PacketChoice c = packet_vote(w);
+            const PacketChoice c = packet_vote(w, n, signs);
             if (c.b0 | c.b1) {
                 if (c.b0 && c.b1) {
                     const int later = c.first1 ? 0 : 1;
@@ -157,6 +179,7 @@ GROVE_HD void trace_packet_binder(Warp& w, const BacktrackKeys& keys, const Node
     BitStack64 bits;  // the packet's path, as BinderCursor's
     uint64_t key = 1;
     int32_t node = 0;
+    const uint32_t signs = GROVE_PACKET_ORDER == 1 ? packet_signs(w) : 0u;
     int32_t cached[packet_cache];  // the newest flags' nodes (-1: none); the lanes hold their distances
 #if GROVE_ON_DEVICE
 #pragma unroll
@@ -165,7 +188,7 @@ GROVE_HD void trace_packet_binder(Warp& w, const BacktrackKeys& keys, const Node
     for (;;) {
         const BvhNode n = load_node(node);
         w.each([&](PacketLane& l) { packet_test(l, n); });
-        const PacketChoice c = packet_vote(w);
+        const PacketChoice c = packet_vote(w, n, signs);
         int32_t leaf0 = 0, leaf1 = 0;
         HitChildren h;
         if (c.b0 | c.b1)
