@@ -159,8 +159,7 @@ public:
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
         const CpuKernel k = parse_cpu_kernel(kernel);
         if (k == CpuKernel::stack_bvh4 && bvh4_.nodes.empty()) bvh4_ = collapse_bvh4(bvh_.view());  // untimed
-        if ((k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet) &&
-            keys_.slots.empty()) keys_ = build_backtrack_keys(bvh_.view());
+        if (uses_backtrack_keys(k) && keys_.slots.empty()) keys_ = build_backtrack_keys(bvh_.view());
         if ((k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) && bvh_.wide.nodes.empty()) {  // untimed
             const auto c0 = std::chrono::steady_clock::now();
             attach_cwbvh(bvh_);
@@ -171,7 +170,7 @@ public:
             trace_cpu_bvh4(bvh4_, bvh_.tris.data(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit);
         else {
             BvhView v = bvh_.view();
-            if (k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet) v.keys = keys_.view();
+            if (uses_backtrack_keys(k)) v.keys = keys_.view();
             trace_cpu(v, rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit, k);
         }
         return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

@@ -38,6 +38,10 @@ void validate_bvh(const BvhView& bvh, const MeshView& mesh, bool spatial_splits 
 enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest, brute_force, stackless_afra,
                        stackless_binder, gunther_packet, stackless_binder_packet };
 const char* to_string(CpuKernel k);
+// The kernels that backtrack through Binder & Keller's key table (bvh.keys, else built per call).
+inline bool uses_backtrack_keys(CpuKernel k) {
+    return k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet;
+}
 CpuKernel parse_cpu_kernel(const std::string& s);
 
 // Traces n rays. Closest hit: the nearest t in [tmin, tmax]; any hit: some hit in that range

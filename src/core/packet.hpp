@@ -108,9 +108,9 @@ GROVE_HD uint32_t packet_signs(Warp& w) {
     const uint32_t live = w.ballot([](const PacketLane& l) { return l.live; });
     const int half = packet_popc(live);
     uint32_t s = 0;
-    if (2 * packet_popc(w.ballot([](const PacketLane& l) { return l.live && l.ray.dir.x < 0.0f; })) > half) s |= 1;
-    if (2 * packet_popc(w.ballot([](const PacketLane& l) { return l.live && l.ray.dir.y < 0.0f; })) > half) s |= 2;
-    if (2 * packet_popc(w.ballot([](const PacketLane& l) { return l.live && l.ray.dir.z < 0.0f; })) > half) s |= 4;
+    for (int a = 0; a < 3; ++a)
+        if (2 * packet_popc(w.ballot([a](const PacketLane& l) { return l.live && l.ray.dir[a] < 0.0f; })) > half)
+            s |= 1u << a;
     return s;
 }
 template <class Warp>

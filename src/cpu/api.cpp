@@ -51,7 +51,7 @@ struct CpuAccel final : Accel::Impl {
             std::call_once(wide_once, [&] { wide = collapse_cwbvh(v); });
             v.wide = wide.view();
         }
-        if (k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet) {
+        if (uses_backtrack_keys(k)) {
             std::call_once(keys_once, [&] { keys = build_backtrack_keys(v); });
             v.keys = keys.view();
         }

@@ -73,6 +73,9 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
                     std::to_string(traversal_stack_size + 1) + "; use a stackless kernel");
     const DirectNodeLoader ln{bvh.nodes};
     const DirectTriLoader lt{bvh.tris};
+    HostBacktrackKeys own_keys;  // the Binder kernels: the attached table, else one built here
+    if (uses_backtrack_keys(kernel) && !bvh.keys.slots) own_keys = build_backtrack_keys(bvh);
+    const BacktrackKeys keys = bvh.keys.slots ? bvh.keys : own_keys.view();
     if (kernel == CpuKernel::stackless_afra) {
         const bool fits = with_afra_bits(bvh.depth, [&](auto bits) {
             using Bits = decltype(bits);
@@ -91,16 +94,12 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
     }
     if (kernel == CpuKernel::gunther_packet || kernel == CpuKernel::stackless_binder_packet) {
         // packets of 32 consecutive rays, as the GPU's warps
-        const bool stackless = kernel == CpuKernel::stackless_binder_packet;
-        HostBacktrackKeys own;
-        if (stackless && !bvh.keys.slots) own = build_backtrack_keys(bvh);
-        const BacktrackKeys keys = bvh.keys.slots ? bvh.keys : own.view();
+        const BacktrackKeys* k = kernel == CpuKernel::stackless_binder_packet ? &keys : nullptr;
         cpu::for_each_index(
             (n + packet_size - 1) / packet_size,
             [&](int64_t p) {
                 const int64_t first = p * packet_size;
                 const int count = static_cast<int>(std::min<int64_t>(packet_size, n - first));
-                const BacktrackKeys* k = stackless ? &keys : nullptr;
                 if (any_hit)
                     trace_host_packet<true>(k, ln, lt, rays + first, hits + first, count);
                 else
@@ -109,10 +108,7 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
             8);
         return;
     }
-    if (kernel == CpuKernel::stackless_binder) {  // the attached table, else one built here
-        HostBacktrackKeys own;
-        if (!bvh.keys.slots) own = build_backtrack_keys(bvh);
-        const BacktrackKeys keys = bvh.keys.slots ? bvh.keys : own.view();
+    if (kernel == CpuKernel::stackless_binder) {
         cpu::for_each_index(
             n,
             [&](int64_t i) {
