@@ -77,6 +77,7 @@ add_library(grove
   src/cpu/lbvh.cpp
   src/cpu/sah.cpp
   src/cpu/sbvh.cpp
+  src/cpu/ploc.cpp
   src/cpu/bvh_util.cpp
   src/cpu/trace.cpp
   src/cpu/bvh4.cpp

@@ -27,7 +27,8 @@ void build_and_validate(const Mesh& m, BuildConfig cfg) {
     BuildStats st;
     const HostBvh b = build_bvh_cpu(m.view(), cfg, &st);
     SCOPED_TRACE(std::string(to_string(cfg.builder)) + "/" + to_string(cfg.variant) + "/" +
-                 std::to_string(cfg.morton_bits) + "/leaf" + std::to_string(cfg.max_leaf_size) + " n=" +
+                 std::to_string(cfg.morton_bits) + "/leaf" + std::to_string(cfg.max_leaf_size) + "/r" +
+                 std::to_string(cfg.ploc_radius) + " n=" +
                  std::to_string(m.triangle_count()));
     const bool spatial = cfg.builder == Builder::sbvh;
     ASSERT_NO_THROW(validate_bvh(b.view(), m.view(), spatial));
@@ -66,6 +67,14 @@ std::vector<BuildConfig> all_configs() {
         c.builder = Builder::sbvh;
         out.push_back(c);
     }
+    for (int leaf : {1, 4, 15})
+        for (int radius : {1, 16}) {
+            BuildConfig c;
+            c.builder = Builder::ploc;
+            c.max_leaf_size = leaf;
+            c.ploc_radius = radius;
+            out.push_back(c);
+        }
     BuildConfig tight;  // spatial splits everywhere the budget allows, and a small budget
     tight.builder = Builder::sbvh;
     tight.sbvh_alpha = 0.0f;
@@ -120,6 +129,49 @@ TEST(Build, SahIsBetterThanLbvh) {
     build_bvh_cpu(m.view(), l, &sl);
     build_bvh_cpu(m.view(), s, &ss);
     EXPECT_LT(ss.bvh.sah_cost, sl.bvh.sah_cost);
+}
+
+// PLOC's clusters are nearer to the binned SAH's quality than to the LBVH's (Meister & Bittner
+// 2018); the same build twice gives the same tree, whatever the task schedule.
+TEST(Build, PlocIsBetterThanLbvhAndDeterministic) {
+    for (const Mesh& m : {generate_terrain(50000, 5), generate_hairball(30000, 6)}) {
+        BuildConfig l, p;
+        p.builder = Builder::ploc;
+        BuildStats sl, sp, sp2;
+        build_bvh_cpu(m.view(), l, &sl);
+        const HostBvh a = build_bvh_cpu(m.view(), p, &sp), b = build_bvh_cpu(m.view(), p, &sp2);
+        EXPECT_LT(sp.bvh.sah_cost, 0.9 * sl.bvh.sah_cost);
+        ASSERT_EQ(a.nodes.size(), b.nodes.size());
+        EXPECT_EQ(std::memcmp(a.nodes.data(), b.nodes.data(), sizeof(BvhNode) * a.nodes.size()), 0);
+        ASSERT_EQ(a.tris.size(), b.tris.size());
+        EXPECT_EQ(std::memcmp(a.tris.data(), b.tris.data(), sizeof(PackedTri) * a.tris.size()), 0);
+        const std::vector<std::string> stages = {"morton", "sort", "clustering", "layout"};
+        ASSERT_EQ(sp.stages_ms.size(), stages.size());
+        for (size_t k = 0; k < stages.size(); ++k) EXPECT_EQ(sp.stages_ms[k].first, stages[k]);
+    }
+}
+
+// Nearest neighbours that chain along a line (gaps shrinking left to right) make one mutual pair
+// per round; the index-pairing fallback keeps the rounds logarithmic, so this builds at once
+// instead of in n rounds.
+TEST(Build, PlocChainedNeighbours) {
+    Mesh m;
+    const int n = 20000;
+    float x = 0.0f;
+    for (int i = 0; i < n; ++i) {
+        x += static_cast<float>(n - i) * 0.01f;
+        const uint32_t b = static_cast<uint32_t>(m.vertices.size());
+        m.vertices.push_back({x, 0, 0});
+        m.vertices.push_back({x + 0.001f, 0, 0});
+        m.vertices.push_back({x, 0.001f, 0});
+        m.indices.insert(m.indices.end(), {b, b + 1, b + 2});
+    }
+    for (int radius : {1, 16}) {
+        BuildConfig p;
+        p.builder = Builder::ploc;
+        p.ploc_radius = radius;
+        build_and_validate(m, p);
+    }
 }
 
 // Spatial splits lower the SAH cost of small triangles among a few that span the scene (as
@@ -220,6 +272,12 @@ TEST(Build, BadInput) {
     bad.max_leaf_size = 4;
     bad.morton_bits = 32;
     EXPECT_THROW(build_bvh_cpu(tiny_mesh(3).view(), bad), Error);
+    bad.morton_bits = 30;
+    bad.builder = Builder::ploc;
+    for (int r : {0, 257}) {
+        bad.ploc_radius = r;
+        EXPECT_THROW(build_bvh_cpu(tiny_mesh(3).view(), bad), Error);
+    }
 }
 
 TEST(Build, StandardScenes) {
@@ -227,9 +285,10 @@ TEST(Build, StandardScenes) {
     if (!dir) GTEST_SKIP() << "no standard scene folder";
     for (const char* name : {"bunny", "sponza_dabrovic", "sibenik", "conference"}) {
         const Scene s = load_scene(name);
-        BuildConfig lb, fu, sah;
+        BuildConfig lb, fu, sah, ploc;
         fu.variant = LbvhVariant::fused_apetrei;
         sah.builder = Builder::sah;
-        for (const auto& cfg : {lb, fu, sah}) build_and_validate(s.mesh, cfg);
+        ploc.builder = Builder::ploc;
+        for (const auto& cfg : {lb, fu, sah, ploc}) build_and_validate(s.mesh, cfg);
     }
 }

@@ -1,4 +1,4 @@
-// The GPU LBVH equals the CPU LBVH node for node, with bit-identical boxes.
+// The GPU LBVH and PLOC equal the CPU's node for node, with bit-identical boxes.
 #include <gtest/gtest.h>
 
 #include <cstring>
@@ -67,6 +67,29 @@ void check_mesh(const Mesh& m, const std::string& what) {
                 EXPECT_NEAR(cs.bvh.sah_cost, gs.bvh.sah_cost, 1e-6 * cs.bvh.sah_cost);
                 EXPECT_EQ(gs.stages_ms.size(), variant == LbvhVariant::fused_apetrei && m.triangle_count() > leaf ? 3u : 4u);
             }
+    for (int bits : {30, 63})
+        for (int leaf : {1, 4})
+            for (int radius : {1, 16}) {
+                BuildConfig cfg;
+                cfg.builder = Builder::ploc;
+                cfg.morton_bits = bits;
+                cfg.max_leaf_size = leaf;
+                cfg.ploc_radius = radius;
+                SCOPED_TRACE(what + " ploc " + std::to_string(bits) + "-bit leaf " + std::to_string(leaf) + " r" +
+                             std::to_string(radius));
+                BuildStats cs;
+                const HostBvh cpu = build_bvh_cpu(m.view(), cfg, &cs);
+                cuda::DeviceBvh d;
+                const BuildStats gs = cuda::build_lbvh(dm.view(), cfg, ws, d);
+                const HostBvh gpu = d.download();
+                ASSERT_NO_THROW(validate_bvh(gpu.view(), m.view()));
+                EXPECT_TRUE(same_tree(cpu, gpu));
+                EXPECT_EQ(cpu.nodes.size(), gpu.nodes.size());
+                EXPECT_EQ(cs.bvh.depth, gs.bvh.depth);
+                EXPECT_NEAR(cs.bvh.sah_cost, gs.bvh.sah_cost, 1e-6 * cs.bvh.sah_cost);
+                ASSERT_EQ(gs.stages_ms.size(), 4u);
+                EXPECT_EQ(gs.stages_ms[2].first, "clustering");
+            }
 }
 
 Mesh tiny(int n, bool same_centroid) {
@@ -123,6 +146,15 @@ TEST(CudaBuild, BlockCountDoesNotChangeTheTree) {
             cuda::build_lbvh(dm.view(), cfg, ws, d);
             EXPECT_TRUE(same_tree(cpu, d.download())) << blocks << " blocks";
         }
+    BuildConfig pc;
+    pc.builder = Builder::ploc;
+    const HostBvh ploc = build_bvh_cpu(m.view(), pc);
+    for (int blocks : {1, 5}) {
+        pc.block_count = blocks;
+        cuda::DeviceBvh d;
+        cuda::build_lbvh(dm.view(), pc, ws, d);
+        EXPECT_TRUE(same_tree(ploc, d.download())) << "ploc, " << blocks << " blocks";
+    }
 }
 
 // One workspace through growing and shrinking meshes and key widths (as grove bench reuses it):
@@ -145,6 +177,11 @@ TEST(CudaBuild, WorkspaceReuseAcrossSizesAndKeyWidths) {
             EXPECT_TRUE(same_tree(build_bvh_cpu(mesh->view(), cfg), d.download()))
                 << mesh->triangle_count() << " triangles, " << bits << "-bit, " << to_string(v);
         }
+        cfg.builder = Builder::ploc;  // its own scratch, grown with the mesh
+        cuda::DeviceBvh d;
+        cuda::build_lbvh(dm.view(), cfg, ws, d);
+        EXPECT_TRUE(same_tree(build_bvh_cpu(mesh->view(), cfg), d.download()))
+            << mesh->triangle_count() << " triangles, " << bits << "-bit, ploc";
     }
 }
 

@@ -368,8 +368,8 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
     test_resolution(w, h, spp);
     // GROVE_TEST_SCENES=a,b,c: only those (a device call too short for all of them).
     const char* only = std::getenv("GROVE_TEST_SCENES");
-    // GROVE_TEST_TREE=sah or sbvh: the kernels trace that CPU-built tree instead of the GPU LBVH
-    // (the reference stays the CPU's LBVH).
+    // GROVE_TEST_TREE=sah or sbvh: the kernels trace that CPU-built tree instead of the GPU LBVH;
+    // ploc: the GPU's PLOC tree (the reference stays the CPU's LBVH).
     const char* tree = std::getenv("GROVE_TEST_TREE");
     const std::string tree_name = tree ? tree : "lbvh";
     for (const auto& name : standard_scene_names()) {
@@ -380,11 +380,11 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
         cuda::DeviceMesh dm(s.mesh.view());
         cuda::BuildWorkspace ws;
         cuda::DeviceBvh d;
-        if (tree_name == "lbvh") {
-            cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+        BuildConfig c;
+        c.builder = parse_builder(tree_name);
+        if (!is_cpu_builder(c.builder)) {
+            cuda::build_lbvh(dm.view(), c, ws, d);
         } else {
-            BuildConfig c;
-            c.builder = parse_builder(tree_name);
             const HostBvh h = build_bvh_cpu(s.mesh.view(), c);
             ASSERT_NO_THROW(validate_bvh(h.view(), s.mesh.view(), c.builder == Builder::sbvh));
             d.upload(h);

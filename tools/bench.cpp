@@ -258,7 +258,8 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
                             cfg.morton_bits = bits;
                             cfg.max_leaf_size = opt.leaf_size;
                             cfg.block_count = nb;
-                            if (is_cpu_builder(cfg.builder) && (v != opt.variants.front() || bits != opt.key_bits.front() || nb != blocks.front()))
+                            if (cfg.builder != Builder::lbvh && v != opt.variants.front()) continue;  // LBVH's variants
+                            if (is_cpu_builder(cfg.builder) && (bits != opt.key_bits.front() || nb != blocks.front()))
                                 continue;
                             if (is_cpu_builder(cfg.builder) && gpu) continue;  // SAH and SBVH are CPU builders
                             progress(fmt::format("{}: build {} {} {}-bit blocks={} ({}+{} runs)", s.name, b, v, bits, nb,
@@ -281,7 +282,7 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
                             for (size_t k = 0; k < stage_names.size(); ++k) stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
                             const Summary tot = summarize(totals);
                             out["build"].push_back({{"scene", s.name}, {"triangles", tris}, {"builder", b},
-                                                    {"variant", is_cpu_builder(cfg.builder) ? "" : v},
+                                                    {"variant", cfg.builder == Builder::lbvh ? v : ""},
                                                     {"key_bits", bits}, {"block_count", nb}, {"leaf_size", opt.leaf_size},
                                                     {"stages_ms", stages}, {"total_ms", to_json(tot)},
                                                     {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},

@@ -118,8 +118,9 @@ struct BuildTiming {
     bool enabled = true;  // CUDA events around each stage (then build() synchronises)
 };
 
-// The LBVH builders on the device. Writes the tree into out (whose buffers are grown
-// outside the timed region). Stats: per-stage ms from CUDA events, SAH cost and depth.
+// The device builders: the LBVH ones (cfg.variant) and PLOC (cfg.builder = ploc, the same tree
+// as the CPU's). Writes the tree into out (whose buffers are grown outside the timed region).
+// Stats: per-stage ms from CUDA events, SAH cost and depth.
 BuildStats build_lbvh(const MeshView& device_mesh, const BuildConfig& cfg, BuildWorkspace& ws, DeviceBvh& out,
                       cudaStream_t stream = nullptr, BuildTiming timing = {});
 

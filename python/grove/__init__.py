@@ -249,9 +249,10 @@ def build(mesh, builder="lbvh", device="auto", leaf_size=4, variant="baseline", 
           sah_bins=16):
     """Builds a BVH over a Mesh (or a Scene's mesh).
 
-    builder: "lbvh" (Karras 2012, on the CPU or the GPU), "sah" (binned SAH) or "sbvh" (binned
-    SAH with spatial splits, Stich et al. 2009; a triangle may lie in several leaves); the last
-    two are built on the CPU and uploaded for device="cuda". device: "cpu", "cuda", "cuda:N" or "auto" (CUDA when
+    builder: "lbvh" (Karras 2012, on the CPU or the GPU), "ploc" (Meister & Bittner 2018's
+    clustering, CPU or GPU, the same tree on both), "sah" (binned SAH) or "sbvh" (binned SAH with
+    spatial splits, Stich et al. 2009; a triangle may lie in several leaves); the last two are
+    built on the CPU and uploaded for device="cuda". device: "cpu", "cuda", "cuda:N" or "auto" (CUDA when
     available). variant: "baseline", "shared" or "fused" (LBVH stage 4). morton_bits: 30 or 63.
     """
     if isinstance(mesh, Scene):

@@ -563,7 +563,7 @@ PyBvh* build(const PyMesh& pm, const std::string& builder, const std::string& de
         DeviceGuard g(w.id);
         const cuda::DeviceMesh& dm = pm.d->device_mesh(w.id);
         b->dev = std::make_unique<cuda::DeviceBvh>();
-        if (is_cpu_builder(cfg.builder)) {  // SAH and SBVH are CPU builders: build there, then upload
+        if (is_cpu_builder(cfg.builder)) {  // SAH and SBVH: build on the CPU, then upload
             b->dev->upload(build_bvh_cpu(pm.mesh().view(), cfg, &b->stats));
         } else {
             cuda::BuildWorkspace ws;

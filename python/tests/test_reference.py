@@ -22,6 +22,8 @@ CONFIGS = [
     dict(builder="lbvh", variant="shared"),
     dict(builder="sah", leaf_size=2),
     dict(builder="sbvh", leaf_size=2),
+    dict(builder="ploc"),
+    dict(builder="ploc", leaf_size=1),
 ]
 
 
@@ -150,8 +152,8 @@ def seeded_mesh(seed, tris):
 
 
 @pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("cfg", [dict(builder="lbvh"), dict(builder="sah"), dict(builder="sbvh")],
-                         ids=["lbvh", "sah", "sbvh"])
+@pytest.mark.parametrize("cfg", [dict(builder="lbvh"), dict(builder="sah"), dict(builder="sbvh"),
+                                 dict(builder="ploc")], ids=["lbvh", "sah", "sbvh", "ploc"])
 def test_seeded_soup(device, cfg):
     v, ix = seeded_mesh(12345, 3000)
     rng = np.random.default_rng(7)

@@ -3,10 +3,9 @@
 #pragma once
 #include <cstdint>
 
+#include <atomic>  // the host path of atomic_visit, in .cu files too
 #if defined(__CUDACC__)
 #include <cuda/atomic>
-#else
-#include <atomic>
 #endif
 
 #include "grove/bvh.hpp"

@@ -7,6 +7,7 @@
 #include "grove/error.hpp"
 #include "src/core/karras.hpp"
 #include "src/core/lbvh.hpp"
+#include "src/core/ploc.hpp"
 #include "src/core/stackless_binder.hpp"
 #include "src/cpu/coverage.hpp"
 #include "src/cpu/parallel.hpp"
@@ -17,6 +18,7 @@ const char* to_string(Builder b) {
     switch (b) {
         case Builder::sah: return "sah";
         case Builder::sbvh: return "sbvh";
+        case Builder::ploc: return "ploc";
         default: return "lbvh";
     }
 }
@@ -31,7 +33,8 @@ Builder parse_builder(const std::string& s) {
     if (s == "lbvh" || s == "lbvh_karras") return Builder::lbvh;
     if (s == "sah" || s == "binned_sah") return Builder::sah;
     if (s == "sbvh" || s == "sbvh_stich") return Builder::sbvh;
-    throw Error("unknown builder '" + s + "' (expected lbvh, sah or sbvh)");
+    if (s == "ploc" || s == "ploc_meister") return Builder::ploc;
+    throw Error("unknown builder '" + s + "' (expected lbvh, sah, sbvh or ploc)");
 }
 LbvhVariant parse_variant(const std::string& s) {
     if (s == "baseline" || s == "karras") return LbvhVariant::baseline;
@@ -55,6 +58,8 @@ void validate_config(const BuildConfig& c) {
     if (c.block_count < 0) throw Error("block_count must be >= 0");
     if (!(c.sbvh_alpha >= 0.0f && c.sbvh_alpha <= 1.0f)) throw Error("sbvh_alpha must be in [0, 1]");
     if (!(c.sbvh_budget >= 0.0f && c.sbvh_budget <= 16.0f)) throw Error("sbvh_budget must be in [0, 16]");
+    if (c.ploc_radius < 1 || c.ploc_radius > ploc_max_radius)
+        throw Error("ploc_radius must be in 1.." + std::to_string(ploc_max_radius));
 }
 
 Aabb mesh_bounds(const MeshView& m) {

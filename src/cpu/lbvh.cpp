@@ -117,6 +117,21 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
 
 }  // namespace
 
+float morton_sorted_ids(const MeshView& mesh, int morton_bits, std::vector<uint32_t>& ids, double* t_morton,
+                        double* t_sort) {
+    cpu::Stopwatch sw;
+    auto run = [&](auto key) {
+        using Key = decltype(key);
+        std::vector<Key> keys;
+        const float scale = morton_codes<Key>(mesh, keys, ids);
+        *t_morton = sw.lap_ms();
+        sort_pairs<Key>(keys, ids);
+        *t_sort = sw.lap_ms();
+        return scale;
+    };
+    return morton_bits == 63 ? run(uint64_t{}) : run(uint32_t{});
+}
+
 HostBvh build_lbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats) {
     return cfg.morton_bits == 63 ? build_lbvh<uint64_t>(mesh, cfg, stats) : build_lbvh<uint32_t>(mesh, cfg, stats);
 }
@@ -126,6 +141,7 @@ HostBvh build_bvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* 
     validate_mesh(mesh, "mesh");
     HostBvh bvh = cfg.builder == Builder::sah    ? build_sah_cpu(mesh, cfg, stats)
                   : cfg.builder == Builder::sbvh ? build_sbvh_cpu(mesh, cfg, stats)
+                  : cfg.builder == Builder::ploc ? build_ploc_cpu(mesh, cfg, stats)
                                                  : build_lbvh_cpu(mesh, cfg, stats);
     const BvhStats s = compute_bvh_stats(bvh.view());
     bvh.depth = s.depth;

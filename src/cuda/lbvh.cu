@@ -1,6 +1,7 @@
 // GPU LBVH: Karras 2012's four stages (stage 4 in global or shared memory) and Apetrei 2014's
-// fused pass, on the per-element bodies of src/core/lbvh.hpp. The output lands in the
-// traversal layout on the device; nothing goes through the host.
+// fused pass, on the per-element bodies of src/core/lbvh.hpp; and PLOC (src/cuda/ploc.cu) after
+// the same Morton and sort stages. The output lands in the traversal layout on the device;
+// nothing goes through the host.
 #include <cub/block/block_reduce.cuh>
 #include <cub/device/device_radix_sort.cuh>
 #include <cub/device/device_scan.cuh>
@@ -9,6 +10,7 @@
 #include "grove/error.hpp"
 #include "src/core/lbvh.hpp"
 #include "src/cuda/common.cuh"
+#include "src/cuda/ploc.cuh"
 
 namespace grove::cuda {
 
@@ -20,6 +22,8 @@ struct BuildWorkspace::Impl {
     DeviceBuffer info, leaf_up, flags, out_index, slot, visits;
     DeviceBuffer cub_temp;
     size_t cub_bytes = 0;
+    DeviceBuffer ploc;  // PLOC's scratch (ploc_scratch_bytes), grown by reserve() for PLOC configs
+    int64_t ploc_capacity = -1;
     DeviceBuffer small;             // centroid bounds (6 ordered ints), Morton frame, node count, stats
     int32_t* host_count = nullptr;  // pinned
     cudaEvent_t ev[6]{};
@@ -255,12 +259,19 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
     mark(2);
 
     int32_t node_count = 0;
+    const bool ploc = cfg.builder == Builder::ploc;
     if (n <= max_leaf) {
         single_leaf_kernel<<<1, 1, 0, st>>>(m, ids, small, n, nodes, tris);
         GROVE_CUDA_CHECK_LAUNCH("single_leaf_kernel");
         mark(3);
         mark(4);
         node_count = 1;
+    } else if (ploc) {
+        const PlocScratch ps = ploc_carve(w.ploc.data(), n, w.host_count, w.cub_temp.data(), w.cub_bytes);
+        ploc_cluster_device(m, ids, &small->scene_scale, n, cfg.ploc_radius, ps, st, nb);
+        mark(3);
+        node_count = ploc_layout_device(m, ids, &small->scene_scale, n, max_leaf, ps, nodes, tris, st, nb);
+        mark(4);
     } else if (cfg.variant == LbvhVariant::fused_apetrei) {
         const ApetreiArrays a{w.slot.as<BoxSlot>(), w.visits.as<int32_t>()};
         GROVE_CUDA_CHECK(cudaMemsetAsync(a.visits, 0, sizeof(int32_t) * (n - 1), st));
@@ -301,9 +312,12 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
         for (int k = 0; k < 4; ++k) GROVE_CUDA_CHECK(cudaEventElapsedTime(&ms[k], w.ev[k], w.ev[k + 1]));
         float total = 0;
         GROVE_CUDA_CHECK(cudaEventElapsedTime(&total, w.ev[0], w.ev[4]));
-        const bool fused = cfg.variant == LbvhVariant::fused_apetrei && n > max_leaf;
+        const bool fused = !ploc && cfg.variant == LbvhVariant::fused_apetrei && n > max_leaf;
         stats.stages_ms = {{"morton", ms[0]}, {"sort", ms[1]}};
-        if (fused) {
+        if (ploc) {
+            stats.stages_ms.push_back({"clustering", ms[2]});
+            stats.stages_ms.push_back({"layout", ms[3]});
+        } else if (fused) {
             stats.stages_ms.push_back({"fused", ms[2] + ms[3]});
         } else {
             stats.stages_ms.push_back({"hierarchy", ms[2]});
@@ -342,6 +356,12 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
 
 void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     Impl& w = *impl_;
+    if (cfg.builder == Builder::ploc && n > w.ploc_capacity) {
+        const int64_t cap = std::max<int64_t>(n, 2);
+        w.ploc_capacity = -1;  // as below: claim nothing until the buffer has grown
+        w.ploc.reserve(ploc_scratch_bytes(cap));
+        w.ploc_capacity = cap;
+    }
     const int kb = cfg.morton_bits == 63 ? 8 : 4;
     if (n <= w.capacity && kb <= w.key_bytes) return;
     // Never below what earlier calls asked for: a later call that fits the capacity and the key
@@ -360,7 +380,7 @@ void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     w.out_index.reserve(4 * n);
     w.slot.reserve(2 * sizeof(BoxSlot) * n);
     w.visits.reserve(4 * n);
-    w.cub_bytes = std::max(sort_temp_bytes(n, 4), sort_temp_bytes(n, 8));
+    w.cub_bytes = std::max({sort_temp_bytes(n, 4), sort_temp_bytes(n, 8), ploc_scan_temp_bytes(n)});
     w.cub_temp.reserve(w.cub_bytes);
     w.small.reserve(sizeof(SmallBlock));
     w.capacity = n;
@@ -372,12 +392,16 @@ BuildStats build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildWorkspace&
     validate_config(cfg);
     if (m.triangle_count <= 0) throw Error("build_lbvh: the mesh has no triangles");
     if (m.triangle_count >= max_triangles) throw Error("build_lbvh: too many triangles");
-    if (cfg.builder != Builder::lbvh) throw Error("build_lbvh: the device builder is LBVH only (use the CPU for SAH)");
+    if (is_cpu_builder(cfg.builder))
+        throw Error(std::string("build_lbvh: the device builders are lbvh and ploc; build ") + to_string(cfg.builder) +
+                    " on the CPU and upload it");
     out.wide_node_count = 0;  // the 8-wide tree and key table of the old tree go with it
     out.key_slot_count = 0;
     ws.reserve(m.triangle_count, cfg);
     // Output buffers grow here, outside the timed region.
-    const int64_t slots = cfg.variant == LbvhVariant::fused_apetrei ? m.triangle_count : m.triangle_count - 1;
+    const int64_t slots = cfg.variant == LbvhVariant::fused_apetrei && cfg.builder == Builder::lbvh
+                              ? m.triangle_count
+                              : m.triangle_count - 1;
     out.nodes.reserve(sizeof(BvhNode) * std::max<int64_t>(1, slots));
     out.tris.reserve(sizeof(PackedTri) * m.triangle_count);
     return cfg.morton_bits == 63 ? build<uint64_t>(m, cfg, *ws.impl(), out, stream, timing.enabled)

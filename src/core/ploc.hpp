@@ -1,0 +1,220 @@
+// Per-element bodies of PLOC (Meister & Bittner 2018, "Parallel Locally-Ordered Clustering for
+// Bounding Volume Hierarchy Construction"), shared by the CPU backend and the CUDA kernels.
+// Clusters start as the triangles in Morton order. Each round, every cluster finds the cluster
+// within `radius` places on either side whose merged box has the least surface area; mutual
+// pairs merge into a new node, and the survivors are compacted in order. The binary tree that
+// results (single triangles at its leaves) is then laid out in the traversal format, subtrees of
+// up to max_leaf triangles collapsing into leaves where the SAH says so.
+//
+// Every float operation is rounded explicitly (no FMA contraction on the device), so the CPU
+// and the GPU build the same tree, node for node.
+#pragma once
+#include <cstdint>
+
+#include "src/core/lbvh.hpp"
+
+namespace grove {
+
+constexpr int ploc_default_radius = 16;
+constexpr int ploc_max_radius = 256;
+
+// half_area, rounded as on the host. Never NaN (huge boxes give +inf), so the orders below are
+// total.
+GROVE_HD float half_area_rn(const Aabb& m) {
+    const float dx = sub_rn(m.hi.x, m.lo.x), dy = sub_rn(m.hi.y, m.lo.y), dz = sub_rn(m.hi.z, m.lo.z);
+    const float c = add_rn(add_rn(mul_rn(dx, dy), mul_rn(dy, dz)), mul_rn(dz, dx));
+    return c == c ? c : INFINITY;
+}
+// Surface-area distance of two clusters.
+GROVE_HD float ploc_cost(const Aabb& a, const Aabb& b) { return half_area_rn(merge(a, b)); }
+
+// Ties in cost (identical boxes, flat scenes) are broken by a hash of the pair, not by index:
+// an index order would chain every cluster to one end of a run of equal boxes, so only one pair
+// would be mutual per round. With hashed ties a constant share of the clusters pairs up.
+GROVE_HD uint32_t ploc_pair_hash(uint32_t lo, uint32_t hi) {
+    uint32_t h = lo * 0x9E3779B1u ^ (hi + 0x7F4A7C15u) * 0x85EBCA77u;
+    h ^= h >> 15;
+    h *= 0x2C1B3C6Du;
+    h ^= h >> 12;
+    return h;
+}
+
+// Cluster i's nearest neighbour among clusters [i - radius, i + radius] of the c in order: the
+// least (cost, pair hash, lo, hi) of its pairs. The least pair of all is mutual, so every round
+// merges at least once. forced: pair 2k with 2k + 1 instead (the fallback for rounds that merge
+// too few, see ploc_forced_round).
+GROVE_HD void ploc_nn_step(const BoxSlot* cl, int c, int radius, bool forced, int32_t* nn, int i) {
+    if (forced) {
+        nn[i] = (i ^ 1) < c ? (i ^ 1) : -1;
+        return;
+    }
+    const Aabb b = cl[i].box;
+    const int lo = i - radius < 0 ? 0 : i - radius;
+    const int hi = i + radius > c - 1 ? c - 1 : i + radius;
+    int best = -1;
+    float best_c = 0.0f;
+    uint32_t best_h = 0;
+    for (int j = lo; j <= hi; ++j) {
+        if (j == i) continue;
+        const float cost = ploc_cost(b, cl[j].box);
+        const uint32_t h = ploc_pair_hash(static_cast<uint32_t>(j < i ? j : i), static_cast<uint32_t>(j < i ? i : j));
+        // For a fixed i, (lo, hi) grows with j, and j ascends: a later equal (cost, hash) loses.
+        if (best < 0 || cost < best_c || (cost == best_c && h < best_h)) {
+            best = j;
+            best_c = cost;
+            best_h = h;
+        }
+    }
+    nn[i] = best;
+}
+
+// Mutual pairs merge at their lower index; the higher one leaves. keep: the cluster survives
+// (merged or alone); merge: it becomes a new node.
+GROVE_HD void ploc_flag_step(const int32_t* nn, int32_t* merge_flag, int32_t* keep_flag, int i) {
+    const int32_t j = nn[i];
+    const bool mutual = j >= 0 && nn[j] == i;
+    merge_flag[i] = mutual && i < j ? 1 : 0;
+    keep_flag[i] = !mutual || i < j ? 1 : 0;
+}
+
+// After exclusive scans of both flags: merged pairs become nodes node_base + merge_pos (child 0
+// the lower cluster), and survivors move to keep_pos of the next round's clusters. Nodes are
+// numbered downward over the rounds (node_base = nodes left - merges), so the last merge is the
+// root, node 0. tree holds two child records per node.
+GROVE_HD void ploc_merge_step(const BoxSlot* cl, const int32_t* nn, const int32_t* merge_flag, const int32_t* merge_pos,
+                              const int32_t* keep_flag, const int32_t* keep_pos, int32_t node_base, BoxSlot* tree,
+                              BoxSlot* out, int i) {
+    if (!keep_flag[i]) return;
+    const BoxSlot a = cl[i];
+    if (!merge_flag[i]) {
+        out[keep_pos[i]] = a;
+        return;
+    }
+    const BoxSlot b = cl[nn[i]];
+    const int32_t node = node_base + merge_pos[i];
+    tree[2 * node] = a;
+    tree[2 * node + 1] = b;
+    out[keep_pos[i]] = BoxSlot{merge(a.box, b.box), node, 0};
+}
+
+// Sorted triangle i as a first-round cluster: its box as the tree will store it.
+GROVE_HD void ploc_init_step(const MeshView& m, const uint32_t* ids, float scene_scale, BoxSlot* cl, int i) {
+    cl[i] = BoxSlot{widen_for_traversal(prim_box(m, ids[i]), scene_scale), ~i, 0};
+}
+
+// Whether the next round pairs by index: when a round merged fewer than 1/32 of its clusters.
+// Real scenes merge a fifth to a half per round; a contrived order (monotone gaps along a line)
+// can chain nearest neighbours so that a round merges once, and the fallback keeps the rounds
+// at O(log n) for any input.
+GROVE_HD bool ploc_forced_round(int32_t merges, int32_t clusters) {
+    return static_cast<int64_t>(merges) * 32 < clusters;
+}
+
+// ---- layout: the PLOC tree (n - 1 nodes, two child records each) in the traversal format ----
+struct PlocLayout {
+    const BoxSlot* tree;
+    int32_t* up;         // per node: (parent << 1) | side; -1 at the root
+    int32_t* leaf_up;    // per sorted triangle: (parent << 1) | side
+    int32_t* count;      // per node: triangles below
+    float* cost;         // per node: SAH cost of the best layout below (area-weighted, unnormalised)
+    int32_t* as_leaf;    // per node: 1 where one leaf beats the split (count <= max_leaf only)
+    int32_t* visits;     // per node: climb counters
+    int32_t* kept;       // per node: 1 for an output node
+    int32_t* out_index;  // per node: the exclusive scan of kept
+};
+
+// Node k's links to its children; clears its climb counter.
+GROVE_HD void ploc_link_step(const PlocLayout& L, int k) {
+    for (int s = 0; s < 2; ++s) {
+        const int32_t r = L.tree[2 * k + s].ref;
+        if (r >= 0)
+            L.up[r] = 2 * k + s;
+        else
+            L.leaf_up[~r] = 2 * k + s;
+    }
+    if (k == 0) L.up[0] = -1;
+    L.visits[k] = 0;
+}
+
+GROVE_HD int32_t ploc_child_count(const PlocLayout& L, int32_t ref) { return ref >= 0 ? L.count[ref] : 1; }
+
+// Bottom-up from sorted triangle i: counts and SAH costs, with the leaf-or-split choice, in the
+// atomic-flag climb of Karras's stage 4 (the second child to arrive finishes the node).
+GROVE_HD void ploc_cost_climb(const PlocLayout& L, int max_leaf, int i) {
+    int32_t up = L.leaf_up[i];
+    while (up >= 0) {
+        const int32_t k = up >> 1;
+        if (atomic_visit(&L.visits[k]) == 0) return;
+        const BoxSlot c0 = L.tree[2 * k], c1 = L.tree[2 * k + 1];
+        const int32_t n0 = ploc_child_count(L, c0.ref), n1 = ploc_child_count(L, c1.ref);
+        const float k0 = c0.ref >= 0 ? L.cost[c0.ref] : mul_rn(sah_intersection_cost, half_area_rn(c0.box));
+        const float k1 = c1.ref >= 0 ? L.cost[c1.ref] : mul_rn(sah_intersection_cost, half_area_rn(c1.box));
+        const float area = half_area_rn(merge(c0.box, c1.box));
+        const int32_t n = n0 + n1;
+        const float split = add_rn(add_rn(mul_rn(sah_traversal_cost, area), k0), k1);
+        const float leaf = mul_rn(mul_rn(sah_intersection_cost, area), static_cast<float>(n));
+        const bool as_leaf = n <= max_leaf && leaf <= split;
+        L.count[k] = n;
+        L.cost[k] = as_leaf ? leaf : split;
+        L.as_leaf[k] = as_leaf ? 1 : 0;
+        up = L.up[k];
+    }
+}
+
+// Node k is an output node unless it, or an ancestor within a subtree of up to max_leaf
+// triangles, became a leaf. Larger nodes always split, so the walk is short.
+GROVE_HD void ploc_keep_step(const PlocLayout& L, int max_leaf, int k) {
+    int32_t x = k;
+    int32_t kept = 1;
+    while (x >= 0 && L.count[x] <= max_leaf) {
+        if (L.as_leaf[x]) {
+            kept = 0;
+            break;
+        }
+        x = L.up[x] >> 1;  // the root's up is -1: x = -1 ends the walk
+    }
+    L.kept[k] = kept;
+}
+
+// The first leaf slot of the subtree reached through `up` (its (parent << 1) | side): leaves in
+// depth-first order, child 0 first, so every subtree's triangles are contiguous.
+GROVE_HD int32_t ploc_first_slot(const PlocLayout& L, int32_t up) {
+    int32_t first = 0;
+    while (up >= 0) {
+        const int32_t k = up >> 1;
+        if (up & 1) first += ploc_child_count(L, L.tree[2 * k].ref);
+        up = L.up[k];
+    }
+    return first;
+}
+
+// Sorted triangle i into its leaf slot.
+GROVE_HD void ploc_pack_step(const MeshView& m, const uint32_t* ids, float scene_scale, const PlocLayout& L,
+                             PackedTri* tris, int i) {
+    Aabb box;
+    pack_triangle(m, ids[i], tris, ploc_first_slot(L, L.leaf_up[i]), scene_scale, box);
+}
+
+// Output node of kept node k (after the out_index scan), with its parent link.
+GROVE_HD void ploc_write_step(const PlocLayout& L, BvhNode* out, int k) {
+    if (!L.kept[k]) return;
+    int32_t ref[2];
+    for (int s = 0; s < 2; ++s) {
+        const int32_t r = L.tree[2 * k + s].ref;
+        if (r >= 0 && L.kept[r])
+            ref[s] = L.out_index[r];
+        else
+            ref[s] = make_leaf_ref(ploc_first_slot(L, 2 * k + s), ploc_child_count(L, r));
+    }
+    BvhNode node = make_node(L.tree[2 * k].box, L.tree[2 * k + 1].box, ref[0], ref[1]);
+    const int32_t up = L.up[k];
+    if (up >= 0) {
+        const int32_t p = up >> 1;
+        const int32_t info = split_axis_info(L.tree[2 * p].box, L.tree[2 * p + 1].box);
+        const int lo = low_child_is_1(info) ? 1 : 0;
+        node.parent = encode_parent(L.out_index[p], axis_of(info), (up & 1) == lo);
+    }
+    out[L.out_index[k]] = node;
+}
+
+}  // namespace grove
