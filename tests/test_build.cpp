@@ -67,14 +67,16 @@ std::vector<BuildConfig> all_configs() {
         c.builder = Builder::sbvh;
         out.push_back(c);
     }
-    for (int leaf : {1, 4, 15})
-        for (int radius : {1, 16}) {
-            BuildConfig c;
-            c.builder = Builder::ploc;
-            c.max_leaf_size = leaf;
-            c.ploc_radius = radius;
-            out.push_back(c);
-        }
+    for (Builder b : {Builder::ploc, Builder::hploc})
+        for (int leaf : {1, 4, 15})
+            for (int radius : {1, 16}) {
+                BuildConfig c;
+                c.builder = b;
+                c.max_leaf_size = leaf;
+                c.ploc_radius = radius;
+                c.morton_bits = leaf == 15 ? 63 : 30;
+                out.push_back(c);
+            }
     BuildConfig tight;  // spatial splits everywhere the budget allows, and a small budget
     tight.builder = Builder::sbvh;
     tight.sbvh_alpha = 0.0f;
@@ -131,12 +133,15 @@ TEST(Build, SahIsBetterThanLbvh) {
     EXPECT_LT(ss.bvh.sah_cost, sl.bvh.sah_cost);
 }
 
-// PLOC's clusters are nearer to the binned SAH's quality than to the LBVH's (Meister & Bittner
-// 2018); the same build twice gives the same tree, whatever the task schedule.
+// PLOC's and H-PLOC's clusters are nearer to the binned SAH's quality than to the LBVH's
+// (Meister & Bittner 2018; Benthin et al. 2024); the same build twice gives the same tree,
+// whatever the task schedule (H-PLOC numbers its nodes in merge order, the layout does not).
 TEST(Build, PlocIsBetterThanLbvhAndDeterministic) {
-    for (const Mesh& m : {generate_terrain(50000, 5), generate_hairball(30000, 6)}) {
+    for (const Mesh& m : {generate_terrain(50000, 5), generate_hairball(30000, 6)})
+        for (Builder builder : {Builder::ploc, Builder::hploc}) {
+        SCOPED_TRACE(to_string(builder));
         BuildConfig l, p;
-        p.builder = Builder::ploc;
+        p.builder = builder;
         BuildStats sl, sp, sp2;
         build_bvh_cpu(m.view(), l, &sl);
         const HostBvh a = build_bvh_cpu(m.view(), p, &sp), b = build_bvh_cpu(m.view(), p, &sp2);
@@ -148,7 +153,7 @@ TEST(Build, PlocIsBetterThanLbvhAndDeterministic) {
         const std::vector<std::string> stages = {"morton", "sort", "clustering", "layout"};
         ASSERT_EQ(sp.stages_ms.size(), stages.size());
         for (size_t k = 0; k < stages.size(); ++k) EXPECT_EQ(sp.stages_ms[k].first, stages[k]);
-    }
+        }
 }
 
 // Nearest neighbours that chain along a line (gaps shrinking left to right) make one mutual pair
@@ -285,10 +290,11 @@ TEST(Build, StandardScenes) {
     if (!dir) GTEST_SKIP() << "no standard scene folder";
     for (const char* name : {"bunny", "sponza_dabrovic", "sibenik", "conference"}) {
         const Scene s = load_scene(name);
-        BuildConfig lb, fu, sah, ploc;
+        BuildConfig lb, fu, sah, ploc, hploc;
         fu.variant = LbvhVariant::fused_apetrei;
         sah.builder = Builder::sah;
         ploc.builder = Builder::ploc;
-        for (const auto& cfg : {lb, fu, sah, ploc}) build_and_validate(s.mesh, cfg);
+        hploc.builder = Builder::hploc;
+        for (const auto& cfg : {lb, fu, sah, ploc, hploc}) build_and_validate(s.mesh, cfg);
     }
 }

@@ -67,15 +67,16 @@ void check_mesh(const Mesh& m, const std::string& what) {
                 EXPECT_NEAR(cs.bvh.sah_cost, gs.bvh.sah_cost, 1e-6 * cs.bvh.sah_cost);
                 EXPECT_EQ(gs.stages_ms.size(), variant == LbvhVariant::fused_apetrei && m.triangle_count() > leaf ? 3u : 4u);
             }
+    for (Builder builder : {Builder::ploc, Builder::hploc})
     for (int bits : {30, 63})
         for (int leaf : {1, 4})
             for (int radius : {1, 16}) {
                 BuildConfig cfg;
-                cfg.builder = Builder::ploc;
+                cfg.builder = builder;
                 cfg.morton_bits = bits;
                 cfg.max_leaf_size = leaf;
                 cfg.ploc_radius = radius;
-                SCOPED_TRACE(what + " ploc " + std::to_string(bits) + "-bit leaf " + std::to_string(leaf) + " r" +
+                SCOPED_TRACE(what + " " + to_string(builder) + " " + std::to_string(bits) + "-bit leaf " + std::to_string(leaf) + " r" +
                              std::to_string(radius));
                 BuildStats cs;
                 const HostBvh cpu = build_bvh_cpu(m.view(), cfg, &cs);
@@ -146,14 +147,16 @@ TEST(CudaBuild, BlockCountDoesNotChangeTheTree) {
             cuda::build_lbvh(dm.view(), cfg, ws, d);
             EXPECT_TRUE(same_tree(cpu, d.download())) << blocks << " blocks";
         }
-    BuildConfig pc;
-    pc.builder = Builder::ploc;
-    const HostBvh ploc = build_bvh_cpu(m.view(), pc);
-    for (int blocks : {1, 5}) {
-        pc.block_count = blocks;
-        cuda::DeviceBvh d;
-        cuda::build_lbvh(dm.view(), pc, ws, d);
-        EXPECT_TRUE(same_tree(ploc, d.download())) << "ploc, " << blocks << " blocks";
+    for (Builder b : {Builder::ploc, Builder::hploc}) {
+        BuildConfig pc;
+        pc.builder = b;
+        const HostBvh ref = build_bvh_cpu(m.view(), pc);
+        for (int blocks : {1, 5}) {
+            pc.block_count = blocks;
+            cuda::DeviceBvh d;
+            cuda::build_lbvh(dm.view(), pc, ws, d);
+            EXPECT_TRUE(same_tree(ref, d.download())) << to_string(b) << ", " << blocks << " blocks";
+        }
     }
 }
 
@@ -177,11 +180,13 @@ TEST(CudaBuild, WorkspaceReuseAcrossSizesAndKeyWidths) {
             EXPECT_TRUE(same_tree(build_bvh_cpu(mesh->view(), cfg), d.download()))
                 << mesh->triangle_count() << " triangles, " << bits << "-bit, " << to_string(v);
         }
-        cfg.builder = Builder::ploc;  // its own scratch, grown with the mesh
-        cuda::DeviceBvh d;
-        cuda::build_lbvh(dm.view(), cfg, ws, d);
-        EXPECT_TRUE(same_tree(build_bvh_cpu(mesh->view(), cfg), d.download()))
-            << mesh->triangle_count() << " triangles, " << bits << "-bit, ploc";
+        for (Builder b : {Builder::ploc, Builder::hploc}) {  // their own scratch, grown with the mesh
+            cfg.builder = b;
+            cuda::DeviceBvh d;
+            cuda::build_lbvh(dm.view(), cfg, ws, d);
+            EXPECT_TRUE(same_tree(build_bvh_cpu(mesh->view(), cfg), d.download()))
+                << mesh->triangle_count() << " triangles, " << bits << "-bit, " << to_string(b);
+        }
     }
 }
 

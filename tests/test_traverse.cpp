@@ -369,7 +369,7 @@ TEST(Traverse, EdgeGrazingRaysAgreeWithBruteForce) {
     int64_t hits = 0;
     for (const Hit& h : ref) hits += h.prim >= 0;
     EXPECT_GT(hits, n / 4);
-    for (Builder builder : {Builder::lbvh, Builder::sah, Builder::sbvh, Builder::ploc}) {
+    for (Builder builder : {Builder::lbvh, Builder::sah, Builder::sbvh, Builder::ploc, Builder::hploc}) {
         BuildConfig cfg;
         cfg.builder = builder;
         const HostBvh bvh = build_bvh_cpu(m.view(), cfg);

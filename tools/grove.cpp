@@ -121,7 +121,7 @@ int main(int argc, char** argv) {
     info->add_option("scene", scene, "file, standard scene name or generator spec (default: embedded scene)");
 
     auto add_build_opts = [&](CLI::App* c) {
-        c->add_option("--builder", builder, "lbvh, sah, sbvh (spatial splits) or ploc")->check(CLI::IsMember({"lbvh", "sah", "sbvh", "ploc"}));
+        c->add_option("--builder", builder, "lbvh, sah, sbvh (spatial splits), ploc or hploc")->check(CLI::IsMember({"lbvh", "sah", "sbvh", "ploc", "hploc"}));
         c->add_option("--variant", variant, "LBVH variant: baseline, shared or fused")
             ->check(CLI::IsMember({"baseline", "shared", "fused"}));
         c->add_option("--bits", bits, "Morton key bits: 30 or 63")->check(CLI::IsMember({30, 63}));

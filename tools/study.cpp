@@ -232,7 +232,7 @@ Part parse_part(const json& part, const json& defaults, size_t index, const std:
         o.device = d[0];
         p.where["device"] = rd.where(k);
     }
-    if (auto [v, k] = get("builders"); v) o.builders = rd.strings(*v, k, {"lbvh", "sah", "sbvh", "ploc"});
+    if (auto [v, k] = get("builders"); v) o.builders = rd.strings(*v, k, {"lbvh", "sah", "sbvh", "ploc", "hploc"});
     if (auto [v, k] = get("variants"); v) o.variants = rd.strings(*v, k, {"baseline", "shared", "fused"});
     if (auto [v, k] = get("key_bits"); v) o.key_bits = rd.integers(*v, k, 30, 63, {30, 63});
     if (auto [v, k] = get("blocks"); v) o.block_counts = rd.integers(*v, k, 0, 1 << 24);

@@ -127,8 +127,9 @@ struct BvhView {
 
 // lbvh: Karras 2012 (CPU or GPU); sah: binned SAH (CPU); sbvh: binned SAH with spatial splits,
 // Stich et al. 2009 (CPU; a triangle may lie in several leaves); ploc: Meister & Bittner 2018's
-// locally-ordered clustering (CPU or GPU, the same tree on both).
-enum class Builder { lbvh, sah, sbvh, ploc };
+// locally-ordered clustering; hploc: its hierarchical form over the LBVH's radix tree, Benthin
+// et al. 2024 (both CPU or GPU, the same tree on both).
+enum class Builder { lbvh, sah, sbvh, ploc, hploc };
 // The builders that run on the CPU only (a GPU backend builds there and uploads).
 GROVE_HD constexpr bool is_cpu_builder(Builder b) { return b == Builder::sah || b == Builder::sbvh; }
 // LBVH stage-4 variants (GPU); the CPU backend implements `baseline` and `fused` semantics
@@ -143,7 +144,7 @@ struct BuildConfig {
     int sah_bins = 16;        // binned SAH and SBVH object splits
     float sbvh_alpha = 1e-5f; // SBVH: spatial splits where object-split children overlap by more than this x root area
     float sbvh_budget = 1.0f; // SBVH: at most (1 + budget) x the triangles as references
-    int ploc_radius = 16;     // PLOC: nearest-neighbour search window, clusters on either side (1..256)
+    int ploc_radius = 16;     // PLOC, H-PLOC: nearest-neighbour window, clusters on either side (1..256; H-PLOC <= 31)
     int block_count = 0;      // GPU grid size for the scaling study; 0 = fill the device
 };
 

@@ -250,7 +250,8 @@ def build(mesh, builder="lbvh", device="auto", leaf_size=4, variant="baseline", 
     """Builds a BVH over a Mesh (or a Scene's mesh).
 
     builder: "lbvh" (Karras 2012, on the CPU or the GPU), "ploc" (Meister & Bittner 2018's
-    clustering, CPU or GPU, the same tree on both), "sah" (binned SAH) or "sbvh" (binned SAH with
+    clustering) or "hploc" (its hierarchical form, Benthin et al. 2024; both CPU or GPU, the same
+    tree on both), "sah" (binned SAH) or "sbvh" (binned SAH with
     spatial splits, Stich et al. 2009; a triangle may lie in several leaves); the last two are
     built on the CPU and uploaded for device="cuda". device: "cpu", "cuda", "cuda:N" or "auto" (CUDA when
     available). variant: "baseline", "shared" or "fused" (LBVH stage 4). morton_bits: 30 or 63.

@@ -132,7 +132,7 @@ def test_mesh_round_trip():
     assert m.name == "mine" and not np.shares_memory(m.vertices, v)  # a copy: later edits don't matter
 
 
-@pytest.mark.parametrize("kwargs", [dict(), dict(builder="sah"), dict(builder="sbvh"), dict(builder="ploc"),
+@pytest.mark.parametrize("kwargs", [dict(), dict(builder="sah"), dict(builder="sbvh"), dict(builder="ploc"), dict(builder="hploc"),
                                     dict(variant="fused", morton_bits=63), dict(variant="shared", leaf_size=1)])
 def test_bvh_properties(scene, kwargs):
     b = grove.build(scene.mesh, device="cpu", **kwargs)

@@ -24,6 +24,7 @@ CONFIGS = [
     dict(builder="sbvh", leaf_size=2),
     dict(builder="ploc"),
     dict(builder="ploc", leaf_size=1),
+    dict(builder="hploc"),
 ]
 
 
@@ -153,7 +154,8 @@ def seeded_mesh(seed, tris):
 
 @pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("cfg", [dict(builder="lbvh"), dict(builder="sah"), dict(builder="sbvh"),
-                                 dict(builder="ploc")], ids=["lbvh", "sah", "sbvh", "ploc"])
+                                 dict(builder="ploc"), dict(builder="hploc")],
+                         ids=["lbvh", "sah", "sbvh", "ploc", "hploc"])
 def test_seeded_soup(device, cfg):
     v, ix = seeded_mesh(12345, 3000)
     rng = np.random.default_rng(7)

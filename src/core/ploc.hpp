@@ -39,6 +39,13 @@ GROVE_HD uint32_t ploc_pair_hash(uint32_t lo, uint32_t hi) {
     return h;
 }
 
+// Whether candidate j (cost c, pair hash h) beats the best so far for a fixed cluster: the least
+// (cost, hash, lo, hi) of the pairs, where for a fixed cluster the smaller j has the smaller
+// (lo, hi).
+GROVE_HD bool ploc_better(float c, uint32_t h, int j, float best_c, uint32_t best_h, int best_j) {
+    return best_j < 0 || c < best_c || (c == best_c && (h < best_h || (h == best_h && j < best_j)));
+}
+
 // Cluster i's nearest neighbour among clusters [i - radius, i + radius] of the c in order: the
 // least (cost, pair hash, lo, hi) of its pairs. The least pair of all is mutual, so every round
 // merges at least once. forced: pair 2k with 2k + 1 instead (the fallback for rounds that merge
@@ -58,8 +65,7 @@ GROVE_HD void ploc_nn_step(const BoxSlot* cl, int c, int radius, bool forced, in
         if (j == i) continue;
         const float cost = ploc_cost(b, cl[j].box);
         const uint32_t h = ploc_pair_hash(static_cast<uint32_t>(j < i ? j : i), static_cast<uint32_t>(j < i ? i : j));
-        // For a fixed i, (lo, hi) grows with j, and j ascends: a later equal (cost, hash) loses.
-        if (best < 0 || cost < best_c || (cost == best_c && h < best_h)) {
+        if (ploc_better(cost, h, j, best_c, best_h, best)) {
             best = j;
             best_c = cost;
             best_h = h;
@@ -110,17 +116,116 @@ GROVE_HD bool ploc_forced_round(int32_t merges, int32_t clusters) {
     return static_cast<int64_t>(merges) * 32 < clusters;
 }
 
-// ---- layout: the PLOC tree (n - 1 nodes, two child records each) in the traversal format ----
+// ---- H-PLOC (Benthin, Meister, Barczak, Mehalwal, Tsakok, Kensler 2024, "H-PLOC: Hierarchical
+// Parallel Locally-Ordered Clustering for Bounding Volume Hierarchy Construction") ----
+// Apetrei's bottom-up climb over the radix tree of the sorted keys; a node whose range holds
+// more than hploc_threshold triangles (and the root) runs PLOC on its children's clusters,
+// at most hploc_threshold from each, until at most hploc_threshold remain (one at the root).
+// A subtree's clusters lie at the start of its range in C; each climbing thread carries their
+// count. The GPU runs each merge on a whole warp, one cluster per lane (src/cuda/ploc.cu); the
+// host runs hploc_merge_local, the same rounds one cluster after another: the same merges, so
+// the same tree shape, though nodes are numbered in whatever order merges happen (the layout
+// above puts them in preorder).
+constexpr int hploc_warp = 32;
+constexpr int hploc_threshold = hploc_warp / 2;
+GROVE_HD int hploc_radius(int radius) { return radius < hploc_warp - 1 ? radius : hploc_warp - 1; }
+
+// What the first child to reach a node leaves for the second: its range's far end and its
+// cluster count.
+struct HplocSlot {
+    int32_t bound, count;
+};
+
+// Takes the next node number: counting down from n - 2, so the root, the last merge, is node 0.
+GROVE_HD int32_t hploc_take_node(int32_t* counter) {
+#if GROVE_ON_DEVICE
+    return atomicSub(counter, 1) - 1;
+#else
+    std::atomic_ref<int32_t> a(*counter);
+    return a.fetch_sub(1, std::memory_order_relaxed) - 1;
+#endif
+}
+
+// PLOC rounds on c[0, m) (m <= 32) until at most `target` clusters remain; returns their count.
+GROVE_HD int hploc_merge_local(BoxSlot* c, int m, int target, int radius, BoxSlot* tree, int32_t* counter) {
+    int32_t nn[hploc_warp];
+    bool keep[hploc_warp];
+    while (m > target) {
+        for (int i = 0; i < m; ++i) {
+            int best = -1;
+            float best_c = 0.0f;
+            uint32_t best_h = 0;
+            for (int j = i - radius < 0 ? 0 : i - radius; j <= i + radius && j < m; ++j) {
+                if (j == i) continue;
+                const float cost = ploc_cost(c[i].box, c[j].box);
+                const uint32_t h =
+                    ploc_pair_hash(static_cast<uint32_t>(j < i ? j : i), static_cast<uint32_t>(j < i ? i : j));
+                if (ploc_better(cost, h, j, best_c, best_h, best)) best = j, best_c = cost, best_h = h;
+            }
+            nn[i] = best;
+        }
+        for (int i = 0; i < m; ++i) {
+            const int j = nn[i];
+            const bool mutual = nn[j] == i;
+            keep[i] = !mutual || i < j;
+            if (mutual && i < j) {
+                const int32_t node = hploc_take_node(counter);
+                tree[2 * node] = c[i];
+                tree[2 * node + 1] = c[j];
+                c[i] = BoxSlot{merge(c[i].box, c[j].box), node, 0};
+            }
+        }
+        int k = 0;
+        for (int i = 0; i < m; ++i)
+            if (keep[i]) c[k++] = c[i];
+        m = k;
+    }
+    return m;
+}
+
+// The climb of sorted triangle i on the host (and the reference of the GPU's warp kernel):
+// C[i] starts as its cluster; the thread that completes a node merges there when it must.
+template <class Key>
+GROVE_HD void hploc_climb_local(const Key* keys, int n, int radius, BoxSlot* C, HplocSlot* slot, int32_t* visits,
+                                BoxSlot* tree, int32_t* counter, int i) {
+    int L = i, R = i, count = 1;
+    while (!(L == 0 && R == n - 1)) {
+        const ApetreiParent p = apetrei_parent(keys, n, L, R);
+        const int side = p.is_right_child ? 1 : 0;
+        slot[2 * p.split + side] = HplocSlot{side == 0 ? L : R, count};
+        if (atomic_visit(&visits[p.split]) == 0) return;
+        const HplocSlot other = slot[2 * p.split + 1 - side];
+        const int cl = side == 0 ? count : other.count, cr = side == 0 ? other.count : count;
+        if (side == 0)
+            R = other.bound;
+        else
+            L = other.bound;
+        count = cl + cr;
+        const bool root = L == 0 && R == n - 1;
+        if (R - L + 1 > hploc_threshold || root) {
+            BoxSlot c[hploc_warp];
+            for (int j = 0; j < cl; ++j) c[j] = C[L + j];
+            for (int j = 0; j < cr; ++j) c[cl + j] = C[p.split + 1 + j];
+            count = hploc_merge_local(c, count, root ? 1 : hploc_threshold, radius, tree, counter);
+            for (int j = 0; j < count; ++j) C[L + j] = c[j];
+        }
+    }
+}
+
+// ---- layout: a cluster tree (n - 1 nodes, two child records each, root 0) in the traversal
+// format, output nodes in depth-first preorder (child 0 first, so it sits next to its parent).
+// The order depends only on the tree's shape, not on how its nodes were numbered, so builders
+// that number nodes in whatever order their merges happen (H-PLOC's atomics) lay out alike.
 struct PlocLayout {
     const BoxSlot* tree;
-    int32_t* up;         // per node: (parent << 1) | side; -1 at the root
-    int32_t* leaf_up;    // per sorted triangle: (parent << 1) | side
-    int32_t* count;      // per node: triangles below
-    float* cost;         // per node: SAH cost of the best layout below (area-weighted, unnormalised)
-    int32_t* as_leaf;    // per node: 1 where one leaf beats the split (count <= max_leaf only)
-    int32_t* visits;     // per node: climb counters
-    int32_t* kept;       // per node: 1 for an output node
-    int32_t* out_index;  // per node: the exclusive scan of kept
+    int32_t* up;          // per node: (parent << 1) | side; -1 at the root
+    int32_t* leaf_up;     // per sorted triangle: (parent << 1) | side
+    int32_t* count;       // per node: triangles below
+    float* cost;          // per node: SAH cost of the best layout below (area-weighted, unnormalised)
+    int32_t* as_leaf;     // per node: 1 where one leaf beats the split (count <= max_leaf only)
+    int32_t* out_leaves;  // per node: leaves below in the output (1 where as_leaf)
+    int32_t* visits;      // per node: climb counters
+    int32_t* kept;        // per node: 1 for an output node
 };
 
 // Node k's links to its children; clears its climb counter.
@@ -137,6 +242,8 @@ GROVE_HD void ploc_link_step(const PlocLayout& L, int k) {
 }
 
 GROVE_HD int32_t ploc_child_count(const PlocLayout& L, int32_t ref) { return ref >= 0 ? L.count[ref] : 1; }
+// Output inner nodes below (and at) a child: a binary tree has one fewer than its leaves.
+GROVE_HD int32_t ploc_child_inner(const PlocLayout& L, int32_t ref) { return ref >= 0 ? L.out_leaves[ref] - 1 : 0; }
 
 // Bottom-up from sorted triangle i: counts and SAH costs, with the leaf-or-split choice, in the
 // atomic-flag climb of Karras's stage 4 (the second child to arrive finishes the node).
@@ -157,6 +264,8 @@ GROVE_HD void ploc_cost_climb(const PlocLayout& L, int max_leaf, int i) {
         L.count[k] = n;
         L.cost[k] = as_leaf ? leaf : split;
         L.as_leaf[k] = as_leaf ? 1 : 0;
+        L.out_leaves[k] =
+            as_leaf ? 1 : (c0.ref >= 0 ? L.out_leaves[c0.ref] : 1) + (c1.ref >= 0 ? L.out_leaves[c1.ref] : 1);
         up = L.up[k];
     }
 }
@@ -176,45 +285,55 @@ GROVE_HD void ploc_keep_step(const PlocLayout& L, int max_leaf, int k) {
     L.kept[k] = kept;
 }
 
-// The first leaf slot of the subtree reached through `up` (its (parent << 1) | side): leaves in
-// depth-first order, child 0 first, so every subtree's triangles are contiguous.
-GROVE_HD int32_t ploc_first_slot(const PlocLayout& L, int32_t up) {
-    int32_t first = 0;
+// Where the subtree reached through `up` (its (parent << 1) | side) lands: its first leaf slot
+// (leaves in depth-first order, so every subtree's triangles are contiguous) and, for a kept
+// node, its preorder index among the output nodes.
+struct PlocPlace {
+    int32_t first, index;
+};
+GROVE_HD PlocPlace ploc_place(const PlocLayout& L, int32_t up) {
+    PlocPlace p{0, 0};
     while (up >= 0) {
         const int32_t k = up >> 1;
-        if (up & 1) first += ploc_child_count(L, L.tree[2 * k].ref);
+        ++p.index;
+        if (up & 1) {
+            const int32_t r0 = L.tree[2 * k].ref;
+            p.first += ploc_child_count(L, r0);
+            p.index += ploc_child_inner(L, r0);
+        }
         up = L.up[k];
     }
-    return first;
+    return p;
 }
 
 // Sorted triangle i into its leaf slot.
 GROVE_HD void ploc_pack_step(const MeshView& m, const uint32_t* ids, float scene_scale, const PlocLayout& L,
                              PackedTri* tris, int i) {
     Aabb box;
-    pack_triangle(m, ids[i], tris, ploc_first_slot(L, L.leaf_up[i]), scene_scale, box);
+    pack_triangle(m, ids[i], tris, ploc_place(L, L.leaf_up[i]).first, scene_scale, box);
 }
 
-// Output node of kept node k (after the out_index scan), with its parent link.
+// Output node of kept node k, at its preorder index, with its parent link. The root's
+// out_leaves - 1 is the output's node count.
 GROVE_HD void ploc_write_step(const PlocLayout& L, BvhNode* out, int k) {
     if (!L.kept[k]) return;
-    int32_t ref[2];
-    for (int s = 0; s < 2; ++s) {
-        const int32_t r = L.tree[2 * k + s].ref;
-        if (r >= 0 && L.kept[r])
-            ref[s] = L.out_index[r];
-        else
-            ref[s] = make_leaf_ref(ploc_first_slot(L, 2 * k + s), ploc_child_count(L, r));
-    }
-    BvhNode node = make_node(L.tree[2 * k].box, L.tree[2 * k + 1].box, ref[0], ref[1]);
     const int32_t up = L.up[k];
+    const PlocPlace me = ploc_place(L, up);
+    const int32_t r0 = L.tree[2 * k].ref, r1 = L.tree[2 * k + 1].ref;
+    const int32_t inner0 = ploc_child_inner(L, r0);
+    int32_t ref[2];
+    ref[0] = r0 >= 0 && L.kept[r0] ? me.index + 1 : make_leaf_ref(me.first, ploc_child_count(L, r0));
+    ref[1] = r1 >= 0 && L.kept[r1] ? me.index + 1 + inner0
+                                   : make_leaf_ref(me.first + ploc_child_count(L, r0), ploc_child_count(L, r1));
+    BvhNode node = make_node(L.tree[2 * k].box, L.tree[2 * k + 1].box, ref[0], ref[1]);
     if (up >= 0) {
         const int32_t p = up >> 1;
         const int32_t info = split_axis_info(L.tree[2 * p].box, L.tree[2 * p + 1].box);
         const int lo = low_child_is_1(info) ? 1 : 0;
-        node.parent = encode_parent(L.out_index[p], axis_of(info), (up & 1) == lo);
+        const int32_t p_index = me.index - 1 - ((up & 1) ? ploc_child_inner(L, L.tree[2 * p].ref) : 0);
+        node.parent = encode_parent(p_index, axis_of(info), (up & 1) == lo);
     }
-    out[L.out_index[k]] = node;
+    out[me.index] = node;
 }
 
 }  // namespace grove

@@ -19,6 +19,7 @@ const char* to_string(Builder b) {
         case Builder::sah: return "sah";
         case Builder::sbvh: return "sbvh";
         case Builder::ploc: return "ploc";
+        case Builder::hploc: return "hploc";
         default: return "lbvh";
     }
 }
@@ -34,7 +35,8 @@ Builder parse_builder(const std::string& s) {
     if (s == "sah" || s == "binned_sah") return Builder::sah;
     if (s == "sbvh" || s == "sbvh_stich") return Builder::sbvh;
     if (s == "ploc" || s == "ploc_meister") return Builder::ploc;
-    throw Error("unknown builder '" + s + "' (expected lbvh, sah, sbvh or ploc)");
+    if (s == "hploc" || s == "hploc_benthin") return Builder::hploc;
+    throw Error("unknown builder '" + s + "' (expected lbvh, sah, sbvh, ploc or hploc)");
 }
 LbvhVariant parse_variant(const std::string& s) {
     if (s == "baseline" || s == "karras") return LbvhVariant::baseline;

@@ -1,9 +1,6 @@
 // CPU LBVH: the four Karras stages and Apetrei's fused pass, on the shared per-element code.
 #include "src/core/lbvh.hpp"
 
-#include <tbb/parallel_reduce.h>
-#include <tbb/parallel_sort.h>
-
 #include <algorithm>
 #include <vector>
 
@@ -15,42 +12,6 @@
 
 namespace grove {
 namespace {
-
-Aabb centroid_bounds_cpu(const MeshView& m) {
-    return tbb::parallel_reduce(
-        tbb::blocked_range<int64_t>(0, m.triangle_count, 4096), empty_box(),
-        [&](const tbb::blocked_range<int64_t>& r, Aabb acc) {
-            for (int64_t i = r.begin(); i != r.end(); ++i)
-                acc = merge(acc, box_center(prim_box(m, static_cast<uint32_t>(i))));
-            return acc;
-        },
-        [](Aabb a, Aabb b) { return merge(a, b); });
-}
-
-// Returns the scene scale for widen_for_traversal: the centroid bounds' magnitude.
-template <class Key>
-float morton_codes(const MeshView& m, std::vector<Key>& keys, std::vector<uint32_t>& ids) {
-    const int64_t n = m.triangle_count;
-    const Aabb cb = centroid_bounds_cpu(m);
-    const MortonFrame frame = make_morton_frame(cb, MortonTraits<Key>::bits_per_axis);
-    keys.resize(n);
-    ids.resize(n);
-    cpu::for_each_index(n, [&](int64_t i) { morton_step<Key>(m, frame, keys.data(), ids.data(), i); });
-    return box_magnitude(cb);
-}
-
-// (key, id) order is what a stable radix sort of keys with ids as values gives.
-template <class Key>
-void sort_pairs(std::vector<Key>& keys, std::vector<uint32_t>& ids) {
-    const int64_t n = static_cast<int64_t>(keys.size());
-    std::vector<std::pair<Key, uint32_t>> pairs(n);
-    cpu::for_each_index(n, [&](int64_t i) { pairs[i] = {keys[i], ids[i]}; });
-    tbb::parallel_sort(pairs.begin(), pairs.end());
-    cpu::for_each_index(n, [&](int64_t i) {
-        keys[i] = pairs[i].first;
-        ids[i] = pairs[i].second;
-    });
-}
 
 template <class Key>
 HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
@@ -141,7 +102,8 @@ HostBvh build_bvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* 
     validate_mesh(mesh, "mesh");
     HostBvh bvh = cfg.builder == Builder::sah    ? build_sah_cpu(mesh, cfg, stats)
                   : cfg.builder == Builder::sbvh ? build_sbvh_cpu(mesh, cfg, stats)
-                  : cfg.builder == Builder::ploc ? build_ploc_cpu(mesh, cfg, stats)
+                  : cfg.builder == Builder::ploc  ? build_ploc_cpu(mesh, cfg, stats)
+                  : cfg.builder == Builder::hploc ? build_hploc_cpu(mesh, cfg, stats)
                                                  : build_lbvh_cpu(mesh, cfg, stats);
     const BvhStats s = compute_bvh_stats(bvh.view());
     bvh.depth = s.depth;

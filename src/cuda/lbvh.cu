@@ -9,6 +9,7 @@
 
 #include "grove/error.hpp"
 #include "src/core/lbvh.hpp"
+#include "src/core/ploc.hpp"
 #include "src/cuda/common.cuh"
 #include "src/cuda/ploc.cuh"
 
@@ -259,7 +260,7 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
     mark(2);
 
     int32_t node_count = 0;
-    const bool ploc = cfg.builder == Builder::ploc;
+    const bool ploc = cfg.builder == Builder::ploc || cfg.builder == Builder::hploc;
     if (n <= max_leaf) {
         single_leaf_kernel<<<1, 1, 0, st>>>(m, ids, small, n, nodes, tris);
         GROVE_CUDA_CHECK_LAUNCH("single_leaf_kernel");
@@ -268,7 +269,10 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
         node_count = 1;
     } else if (ploc) {
         const PlocScratch ps = ploc_carve(w.ploc.data(), n, w.host_count, w.cub_temp.data(), w.cub_bytes);
-        ploc_cluster_device(m, ids, &small->scene_scale, n, cfg.ploc_radius, ps, st, nb);
+        if (cfg.builder == Builder::hploc)
+            hploc_cluster_device<Key>(m, keys, ids, &small->scene_scale, n, hploc_radius(cfg.ploc_radius), ps, st, nb);
+        else
+            ploc_cluster_device(m, ids, &small->scene_scale, n, cfg.ploc_radius, ps, st, nb);
         mark(3);
         node_count = ploc_layout_device(m, ids, &small->scene_scale, n, max_leaf, ps, nodes, tris, st, nb);
         mark(4);
@@ -356,7 +360,7 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
 
 void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     Impl& w = *impl_;
-    if (cfg.builder == Builder::ploc && n > w.ploc_capacity) {
+    if ((cfg.builder == Builder::ploc || cfg.builder == Builder::hploc) && n > w.ploc_capacity) {
         const int64_t cap = std::max<int64_t>(n, 2);
         w.ploc_capacity = -1;  // as below: claim nothing until the buffer has grown
         w.ploc.reserve(ploc_scratch_bytes(cap));

@@ -1,4 +1,4 @@
-// The device side of the PLOC builder (src/cuda/ploc.cu), called from build_lbvh's driver
+// The device side of the PLOC and H-PLOC builders (src/cuda/ploc.cu), called from build_lbvh's driver
 // after its Morton and sort stages.
 #pragma once
 #include <cuda_runtime.h>
@@ -32,6 +32,10 @@ PlocScratch ploc_carve(void* arena, int64_t n, int32_t* host_pinned, void* cub_t
 // once per round (the next round's size).
 void ploc_cluster_device(const MeshView& m, const uint32_t* ids, const float* scene_scale, int n, int radius,
                          const PlocScratch& s, cudaStream_t st, int max_blocks);
+// H-PLOC's climb (one kernel): from sorted keys and ids to the cluster tree in s.tree.
+template <class Key>
+void hploc_cluster_device(const MeshView& m, const Key* keys, const uint32_t* ids, const float* scene_scale, int n,
+                          int radius, const PlocScratch& s, cudaStream_t st, int max_blocks);
 // The layout in the traversal format; returns the node count (synchronises once).
 int32_t ploc_layout_device(const MeshView& m, const uint32_t* ids, const float* scene_scale, int n, int max_leaf,
                            const PlocScratch& s, BvhNode* nodes, PackedTri* tris, cudaStream_t st, int max_blocks);
