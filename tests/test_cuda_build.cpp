@@ -39,6 +39,25 @@ bool same_node(const BvhNode& a, const BvhNode& b) { return std::memcmp(&a, &b, 
     return ::testing::AssertionSuccess() << visited << " nodes";
 }
 
+// The GPU's tree of cfg against the CPU's.
+void check_config(const Mesh& m, const cuda::DeviceMesh& dm, cuda::BuildWorkspace& ws, const BuildConfig& cfg) {
+    BuildStats cs;
+    const HostBvh cpu = build_bvh_cpu(m.view(), cfg, &cs);
+    cuda::DeviceBvh d;
+    const BuildStats gs = cuda::build_lbvh(dm.view(), cfg, ws, d);
+    const HostBvh gpu = d.download();
+    ASSERT_NO_THROW(validate_bvh(gpu.view(), m.view()));
+    EXPECT_TRUE(same_tree(cpu, gpu));
+    const bool fused = cfg.builder == Builder::lbvh && cfg.variant == LbvhVariant::fused_apetrei;
+    if (!fused) EXPECT_EQ(cpu.nodes.size(), gpu.nodes.size());  // Apetrei's layout keeps unused slots
+    EXPECT_EQ(cs.bvh.depth, gs.bvh.depth);
+    EXPECT_EQ(cs.bvh.leaves, gs.bvh.leaves);
+    EXPECT_EQ(cs.bvh.inner_nodes, gs.bvh.inner_nodes);
+    EXPECT_NEAR(cs.bvh.sah_cost, gs.bvh.sah_cost, 1e-6 * cs.bvh.sah_cost);
+    ASSERT_EQ(gs.stages_ms.size(), fused && m.triangle_count() > cfg.max_leaf_size ? 3u : 4u);
+    if (cfg.builder != Builder::lbvh) EXPECT_EQ(gs.stages_ms[2].first, "clustering");
+}
+
 void check_mesh(const Mesh& m, const std::string& what) {
     cuda::DeviceMesh dm(m.view());
     cuda::BuildWorkspace ws;
@@ -51,46 +70,21 @@ void check_mesh(const Mesh& m, const std::string& what) {
                 cfg.max_leaf_size = leaf;
                 SCOPED_TRACE(what + " " + to_string(variant) + " " + std::to_string(bits) + "-bit leaf " +
                              std::to_string(leaf));
-                BuildStats cs;
-                const HostBvh cpu = build_bvh_cpu(m.view(), cfg, &cs);
-                cuda::DeviceBvh d;
-                const BuildStats gs = cuda::build_lbvh(dm.view(), cfg, ws, d);
-                const HostBvh gpu = d.download();
-                ASSERT_NO_THROW(validate_bvh(gpu.view(), m.view()));
-                EXPECT_TRUE(same_tree(cpu, gpu));
-                if (variant != LbvhVariant::fused_apetrei) {
-                    EXPECT_EQ(cpu.nodes.size(), gpu.nodes.size());
-                }
-                EXPECT_EQ(cs.bvh.depth, gs.bvh.depth);
-                EXPECT_EQ(cs.bvh.leaves, gs.bvh.leaves);
-                EXPECT_EQ(cs.bvh.inner_nodes, gs.bvh.inner_nodes);
-                EXPECT_NEAR(cs.bvh.sah_cost, gs.bvh.sah_cost, 1e-6 * cs.bvh.sah_cost);
-                EXPECT_EQ(gs.stages_ms.size(), variant == LbvhVariant::fused_apetrei && m.triangle_count() > leaf ? 3u : 4u);
+                check_config(m, dm, ws, cfg);
             }
     for (Builder builder : {Builder::ploc, Builder::hploc})
-    for (int bits : {30, 63})
-        for (int leaf : {1, 4})
-            for (int radius : {1, 16}) {
-                BuildConfig cfg;
-                cfg.builder = builder;
-                cfg.morton_bits = bits;
-                cfg.max_leaf_size = leaf;
-                cfg.ploc_radius = radius;
-                SCOPED_TRACE(what + " " + to_string(builder) + " " + std::to_string(bits) + "-bit leaf " + std::to_string(leaf) + " r" +
-                             std::to_string(radius));
-                BuildStats cs;
-                const HostBvh cpu = build_bvh_cpu(m.view(), cfg, &cs);
-                cuda::DeviceBvh d;
-                const BuildStats gs = cuda::build_lbvh(dm.view(), cfg, ws, d);
-                const HostBvh gpu = d.download();
-                ASSERT_NO_THROW(validate_bvh(gpu.view(), m.view()));
-                EXPECT_TRUE(same_tree(cpu, gpu));
-                EXPECT_EQ(cpu.nodes.size(), gpu.nodes.size());
-                EXPECT_EQ(cs.bvh.depth, gs.bvh.depth);
-                EXPECT_NEAR(cs.bvh.sah_cost, gs.bvh.sah_cost, 1e-6 * cs.bvh.sah_cost);
-                ASSERT_EQ(gs.stages_ms.size(), 4u);
-                EXPECT_EQ(gs.stages_ms[2].first, "clustering");
-            }
+        for (int bits : {30, 63})
+            for (int leaf : {1, 4})
+                for (int radius : {1, 16}) {
+                    BuildConfig cfg;
+                    cfg.builder = builder;
+                    cfg.morton_bits = bits;
+                    cfg.max_leaf_size = leaf;
+                    cfg.ploc_radius = radius;
+                    SCOPED_TRACE(what + " " + to_string(builder) + " " + std::to_string(bits) + "-bit leaf " +
+                                 std::to_string(leaf) + " r" + std::to_string(radius));
+                    check_config(m, dm, ws, cfg);
+                }
 }
 
 Mesh tiny(int n, bool same_centroid) {

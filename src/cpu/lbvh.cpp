@@ -29,13 +29,7 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
     bvh.tris.resize(n);
     double t_hier = 0, t_boxes = 0;
     if (n <= max_leaf) {
-        Aabb box = empty_box();
-        for (int i = 0; i < n; ++i) {
-            Aabb b;
-            pack_triangle(m, ids[i], bvh.tris.data(), i, scene_scale, b);
-            box = merge(box, b);
-        }
-        bvh.nodes = {single_leaf_root(box, n)};
+        bvh = single_leaf_bvh(m, ids, scene_scale);
         t_boxes = sw.lap_ms();
     } else if (cfg.variant == LbvhVariant::fused_apetrei) {
         std::vector<BoxSlot> slot(2 * (n - 1));
@@ -78,21 +72,6 @@ HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats)
 
 }  // namespace
 
-float morton_sorted_ids(const MeshView& mesh, int morton_bits, std::vector<uint32_t>& ids, double* t_morton,
-                        double* t_sort) {
-    cpu::Stopwatch sw;
-    auto run = [&](auto key) {
-        using Key = decltype(key);
-        std::vector<Key> keys;
-        const float scale = morton_codes<Key>(mesh, keys, ids);
-        *t_morton = sw.lap_ms();
-        sort_pairs<Key>(keys, ids);
-        *t_sort = sw.lap_ms();
-        return scale;
-    };
-    return morton_bits == 63 ? run(uint64_t{}) : run(uint32_t{});
-}
-
 HostBvh build_lbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats) {
     return cfg.morton_bits == 63 ? build_lbvh<uint64_t>(mesh, cfg, stats) : build_lbvh<uint32_t>(mesh, cfg, stats);
 }
@@ -100,10 +79,10 @@ HostBvh build_lbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats*
 HostBvh build_bvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats) {
     validate_config(cfg);
     validate_mesh(mesh, "mesh");
+    const bool clustered = cfg.builder == Builder::ploc || cfg.builder == Builder::hploc;
     HostBvh bvh = cfg.builder == Builder::sah    ? build_sah_cpu(mesh, cfg, stats)
                   : cfg.builder == Builder::sbvh ? build_sbvh_cpu(mesh, cfg, stats)
-                  : cfg.builder == Builder::ploc  ? build_ploc_cpu(mesh, cfg, stats)
-                  : cfg.builder == Builder::hploc ? build_hploc_cpu(mesh, cfg, stats)
+                  : clustered                    ? build_ploc_cpu(mesh, cfg, stats)
                                                  : build_lbvh_cpu(mesh, cfg, stats);
     const BvhStats s = compute_bvh_stats(bvh.view());
     bvh.depth = s.depth;

@@ -13,7 +13,6 @@
 
 namespace grove {
 
-// Stages 1-2 of the Morton-order builders on the host.
 inline Aabb centroid_bounds_cpu(const MeshView& m) {
     return tbb::parallel_reduce(
         tbb::blocked_range<int64_t>(0, m.triangle_count, 4096), empty_box(),
@@ -25,7 +24,8 @@ inline Aabb centroid_bounds_cpu(const MeshView& m) {
         [](Aabb a, Aabb b) { return merge(a, b); });
 }
 
-// Returns the scene scale for widen_for_traversal: the centroid bounds' magnitude.
+// Stage 1 of the Morton-order builders. Returns the scene scale for widen_for_traversal: the
+// centroid bounds' magnitude.
 template <class Key>
 float morton_codes(const MeshView& m, std::vector<Key>& keys, std::vector<uint32_t>& ids) {
     const int64_t n = m.triangle_count;
@@ -50,13 +50,25 @@ void sort_pairs(std::vector<Key>& keys, std::vector<uint32_t>& ids) {
     });
 }
 
+// The whole mesh as one leaf (n <= max_leaf), triangles in the sorted order.
+inline HostBvh single_leaf_bvh(const MeshView& m, const std::vector<uint32_t>& ids, float scale) {
+    const int n = static_cast<int>(ids.size());
+    HostBvh bvh;
+    bvh.tris.resize(n);
+    Aabb box = empty_box();
+    for (int i = 0; i < n; ++i) {
+        Aabb b;
+        pack_triangle(m, ids[i], bvh.tris.data(), i, scale, b);
+        box = merge(box, b);
+    }
+    bvh.nodes = {single_leaf_root(box, n)};
+    return bvh;
+}
+
 HostBvh build_lbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats);
 HostBvh build_sah_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats);
 HostBvh build_sbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats);
+// PLOC and H-PLOC (cfg.builder says which).
 HostBvh build_ploc_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats);
-HostBvh build_hploc_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats);
-// Stages 1-2 of the Morton-order builders: the triangle ids sorted by Morton code (stable), as
-// the GPU's radix sort gives them. Returns the scene scale (widen_for_traversal's).
-float morton_sorted_ids(const MeshView& mesh, int morton_bits, std::vector<uint32_t>& ids, double* t_morton,
-                        double* t_sort);
+
 }  // namespace grove

@@ -1,8 +1,8 @@
-// CPU PLOC (Meister & Bittner 2018): the rounds and the layout of src/core/ploc.hpp, on the same
-// per-element code as the GPU, so both build the same tree.
+// CPU PLOC (Meister & Bittner 2018) and H-PLOC (Benthin et al. 2024): the per-element steps of
+// src/core/ploc.hpp, the same as the GPU's, so both backends build the same trees.
 #include "src/core/ploc.hpp"
 
-#include <numeric>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -12,7 +12,6 @@
 #include "src/cpu/timer.hpp"
 
 namespace grove {
-
 namespace {
 
 // Exclusive scan of flags[0, n) into pos; returns the total.
@@ -23,6 +22,50 @@ int32_t exclusive_scan(const std::vector<int32_t>& flags, std::vector<int32_t>& 
         sum += flags[i];
     }
     return sum;
+}
+
+// PLOC's global rounds: clusters cl (first the triangles) into the cluster tree.
+void ploc_rounds(std::vector<BoxSlot>& cl, int radius, std::vector<BoxSlot>& tree) {
+    const int n = static_cast<int>(cl.size());
+    std::vector<BoxSlot> next(n);
+    std::vector<int32_t> nn(n), merge_flag(n), merge_pos(n), keep_flag(n), keep_pos(n);
+    int c = n;
+    int32_t nodes_left = n - 1;
+    bool forced = false;
+    while (c > 1) {
+        cpu::for_each_index(
+            c, [&](int64_t i) { ploc_nn_step(cl.data(), c, radius, forced, nn.data(), static_cast<int>(i)); }, 256);
+        cpu::for_each_index(
+            c, [&](int64_t i) { ploc_flag_step(nn.data(), merge_flag.data(), keep_flag.data(), static_cast<int>(i)); });
+        const int32_t merges = exclusive_scan(merge_flag, merge_pos, c);
+        const int32_t kept = exclusive_scan(keep_flag, keep_pos, c);
+        const int32_t base = nodes_left - merges;
+        cpu::for_each_index(c, [&](int64_t i) {
+            ploc_merge_step(cl.data(), nn.data(), merge_flag.data(), merge_pos.data(), keep_flag.data(),
+                            keep_pos.data(), base, tree.data(), next.data(), static_cast<int>(i));
+        });
+        std::swap(cl, next);
+        forced = ploc_forced_round(merges, c);
+        nodes_left = base;
+        c = kept;
+    }
+    if (nodes_left != 0)
+        throw Error("build_ploc: internal error, the rounds left " + std::to_string(nodes_left) + " nodes");
+}
+
+// H-PLOC's climb: one task per sorted triangle over the radix tree of the keys.
+template <class Key>
+void hploc_climb(const std::vector<Key>& keys, std::vector<BoxSlot>& C, int radius, std::vector<BoxSlot>& tree) {
+    const int n = static_cast<int>(C.size());
+    std::vector<HplocSlot> slot(2 * static_cast<size_t>(n - 1));
+    std::vector<int32_t> visits(n - 1, 0);
+    int32_t counter = n - 1;
+    cpu::for_each_index(n, [&](int64_t i) {
+        hploc_climb_local<Key>(keys.data(), n, radius, C.data(), slot.data(), visits.data(), tree.data(), &counter,
+                               static_cast<int>(i));
+    });
+    if (counter != 0 || C[0].ref != 0)
+        throw Error("build_hploc: internal error, " + std::to_string(counter) + " nodes left");
 }
 
 // The cluster tree (n - 1 nodes, root 0) in the traversal layout, nodes in preorder.
@@ -44,76 +87,11 @@ void layout_cluster_tree(const MeshView& m, const std::vector<uint32_t>& ids, fl
         n, [&](int64_t i) { ploc_pack_step(m, ids.data(), scale, L, bvh.tris.data(), static_cast<int>(i)); });
 }
 
-}  // namespace
-
-HostBvh build_ploc_cpu(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
-    double t_morton = 0, t_sort = 0;
-    std::vector<uint32_t> ids;
-    const float scale = morton_sorted_ids(m, cfg.morton_bits, ids, &t_morton, &t_sort);
-    cpu::Stopwatch sw;
-    const int n = static_cast<int>(m.triangle_count);
-    const int max_leaf = cfg.max_leaf_size;
-    HostBvh bvh;
-    bvh.tris.resize(n);
-    double t_cluster = 0, t_layout = 0;
-    if (n <= max_leaf) {
-        Aabb box = empty_box();
-        for (int i = 0; i < n; ++i) {
-            Aabb b;
-            pack_triangle(m, ids[i], bvh.tris.data(), i, scale, b);
-            box = merge(box, b);
-        }
-        bvh.nodes = {single_leaf_root(box, n)};
-        t_layout = sw.lap_ms();
-    } else {
-        std::vector<BoxSlot> cl(n), next(n), tree(2 * static_cast<size_t>(n - 1));
-        std::vector<int32_t> nn(n), merge_flag(n), merge_pos(n), keep_flag(n), keep_pos(n);
-        cpu::for_each_index(n,
-                            [&](int64_t i) { ploc_init_step(m, ids.data(), scale, cl.data(), static_cast<int>(i)); });
-        int c = n;
-        int32_t nodes_left = n - 1;
-        bool forced = false;
-        while (c > 1) {
-            cpu::for_each_index(
-                c,
-                [&](int64_t i) { ploc_nn_step(cl.data(), c, cfg.ploc_radius, forced, nn.data(), static_cast<int>(i)); },
-                256);
-            cpu::for_each_index(c, [&](int64_t i) {
-                ploc_flag_step(nn.data(), merge_flag.data(), keep_flag.data(), static_cast<int>(i));
-            });
-            const int32_t merges = exclusive_scan(merge_flag, merge_pos, c);
-            const int32_t kept = exclusive_scan(keep_flag, keep_pos, c);
-            const int32_t base = nodes_left - merges;
-            cpu::for_each_index(c, [&](int64_t i) {
-                ploc_merge_step(cl.data(), nn.data(), merge_flag.data(), merge_pos.data(), keep_flag.data(),
-                                keep_pos.data(), base, tree.data(), next.data(), static_cast<int>(i));
-            });
-            std::swap(cl, next);
-            forced = ploc_forced_round(merges, c);
-            nodes_left = base;
-            c = kept;
-        }
-        if (nodes_left != 0)
-            throw Error("build_ploc: internal error, the rounds left " + std::to_string(nodes_left) + " nodes");
-        t_cluster = sw.lap_ms();
-
-        layout_cluster_tree(m, ids, scale, max_leaf, tree, bvh);
-        t_layout = sw.lap_ms();
-    }
-    if (stats) {
-        stats->stages_ms = {{"morton", t_morton}, {"sort", t_sort}, {"clustering", t_cluster}, {"layout", t_layout}};
-        stats->total_ms = t_morton + t_sort + t_cluster + t_layout;
-    }
-    return bvh;
-}
-
-namespace {
-
+// Morton codes, sort, clustering (PLOC's rounds or H-PLOC's climb), layout.
 template <class Key>
-HostBvh build_hploc(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
+HostBvh build_clustered(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
     cpu::Stopwatch sw;
     const int n = static_cast<int>(m.triangle_count);
-    const int max_leaf = cfg.max_leaf_size;
     std::vector<Key> keys;
     std::vector<uint32_t> ids;
     const float scale = morton_codes<Key>(m, keys, ids);
@@ -121,34 +99,22 @@ HostBvh build_hploc(const MeshView& m, const BuildConfig& cfg, BuildStats* stats
     sort_pairs<Key>(keys, ids);
     const double t_sort = sw.lap_ms();
     HostBvh bvh;
-    bvh.tris.resize(n);
-    double t_cluster = 0, t_layout = 0;
-    if (n <= max_leaf) {
-        Aabb box = empty_box();
-        for (int i = 0; i < n; ++i) {
-            Aabb b;
-            pack_triangle(m, ids[i], bvh.tris.data(), i, scale, b);
-            box = merge(box, b);
-        }
-        bvh.nodes = {single_leaf_root(box, n)};
-        t_layout = sw.lap_ms();
+    double t_cluster = 0;
+    if (n <= cfg.max_leaf_size) {
+        bvh = single_leaf_bvh(m, ids, scale);
     } else {
-        std::vector<BoxSlot> C(n), tree(2 * static_cast<size_t>(n - 1));
-        std::vector<HplocSlot> slot(2 * static_cast<size_t>(n - 1));
-        std::vector<int32_t> visits(n - 1, 0);
-        int32_t counter = n - 1;
-        const int radius = hploc_radius(cfg.ploc_radius);
-        cpu::for_each_index(n, [&](int64_t i) { ploc_init_step(m, ids.data(), scale, C.data(), static_cast<int>(i)); });
-        cpu::for_each_index(n, [&](int64_t i) {
-            hploc_climb_local<Key>(keys.data(), n, radius, C.data(), slot.data(), visits.data(), tree.data(), &counter,
-                                   static_cast<int>(i));
-        });
-        if (counter != 0 || C[0].ref != 0)
-            throw Error("build_hploc: internal error, " + std::to_string(counter) + " nodes left");
+        std::vector<BoxSlot> cl(n), tree(2 * static_cast<size_t>(n - 1));
+        cpu::for_each_index(n,
+                            [&](int64_t i) { ploc_init_step(m, ids.data(), scale, cl.data(), static_cast<int>(i)); });
+        if (cfg.builder == Builder::hploc)
+            hploc_climb<Key>(keys, cl, hploc_radius(cfg.ploc_radius), tree);
+        else
+            ploc_rounds(cl, cfg.ploc_radius, tree);
         t_cluster = sw.lap_ms();
-        layout_cluster_tree(m, ids, scale, max_leaf, tree, bvh);
-        t_layout = sw.lap_ms();
+        bvh.tris.resize(n);
+        layout_cluster_tree(m, ids, scale, cfg.max_leaf_size, tree, bvh);
     }
+    const double t_layout = sw.lap_ms();
     if (stats) {
         stats->stages_ms = {{"morton", t_morton}, {"sort", t_sort}, {"clustering", t_cluster}, {"layout", t_layout}};
         stats->total_ms = t_morton + t_sort + t_cluster + t_layout;
@@ -158,8 +124,8 @@ HostBvh build_hploc(const MeshView& m, const BuildConfig& cfg, BuildStats* stats
 
 }  // namespace
 
-HostBvh build_hploc_cpu(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
-    return cfg.morton_bits == 63 ? build_hploc<uint64_t>(m, cfg, stats) : build_hploc<uint32_t>(m, cfg, stats);
+HostBvh build_ploc_cpu(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
+    return cfg.morton_bits == 63 ? build_clustered<uint64_t>(m, cfg, stats) : build_clustered<uint32_t>(m, cfg, stats);
 }
 
 }  // namespace grove
