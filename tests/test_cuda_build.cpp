@@ -49,13 +49,17 @@ void check_config(const Mesh& m, const cuda::DeviceMesh& dm, cuda::BuildWorkspac
     ASSERT_NO_THROW(validate_bvh(gpu.view(), m.view()));
     EXPECT_TRUE(same_tree(cpu, gpu));
     const bool fused = cfg.builder == Builder::lbvh && cfg.variant == LbvhVariant::fused_apetrei;
-    if (!fused) EXPECT_EQ(cpu.nodes.size(), gpu.nodes.size());  // Apetrei's layout keeps unused slots
+    if (!fused) {  // Apetrei's layout keeps unused slots
+        EXPECT_EQ(cpu.nodes.size(), gpu.nodes.size());
+    }
     EXPECT_EQ(cs.bvh.depth, gs.bvh.depth);
     EXPECT_EQ(cs.bvh.leaves, gs.bvh.leaves);
     EXPECT_EQ(cs.bvh.inner_nodes, gs.bvh.inner_nodes);
     EXPECT_NEAR(cs.bvh.sah_cost, gs.bvh.sah_cost, 1e-6 * cs.bvh.sah_cost);
     ASSERT_EQ(gs.stages_ms.size(), fused && m.triangle_count() > cfg.max_leaf_size ? 3u : 4u);
-    if (cfg.builder != Builder::lbvh) EXPECT_EQ(gs.stages_ms[2].first, "clustering");
+    if (cfg.builder != Builder::lbvh) {
+        EXPECT_EQ(gs.stages_ms[2].first, "clustering");
+    }
 }
 
 void check_mesh(const Mesh& m, const std::string& what) {
