@@ -15,7 +15,6 @@
 
 namespace grove {
 
-constexpr int ploc_default_radius = 16;
 constexpr int ploc_max_radius = 256;
 
 // half_area, rounded as on the host. Never NaN (huge boxes give +inf), so the orders below are
