@@ -132,6 +132,8 @@ struct BvhView {
 enum class Builder { lbvh, sah, sbvh, ploc, hploc };
 // The builders that run on the CPU only (a GPU backend builds there and uploads).
 GROVE_HD constexpr bool is_cpu_builder(Builder b) { return b == Builder::sah || b == Builder::sbvh; }
+// The clustering builders (PLOC and H-PLOC): one layout and one scratch on either backend.
+GROVE_HD constexpr bool is_clustering_builder(Builder b) { return b == Builder::ploc || b == Builder::hploc; }
 // LBVH stage-4 variants (GPU); the CPU backend implements `baseline` and `fused` semantics
 // with the same result.
 enum class LbvhVariant { baseline, shared_memory, fused_apetrei };

@@ -15,15 +15,14 @@ namespace {
 
 template <class Key>
 HostBvh build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
-    cpu::Stopwatch sw;
     const int n = static_cast<int>(m.triangle_count);
     const int max_leaf = cfg.max_leaf_size;
-    std::vector<Key> keys;
-    std::vector<uint32_t> ids;
-    const float scene_scale = morton_codes<Key>(m, keys, ids);
-    const double t_morton = sw.lap_ms();
-    sort_pairs<Key>(keys, ids);
-    const double t_sort = sw.lap_ms();
+    const SortedPrims<Key> sp = sort_prims<Key>(m);
+    const std::vector<Key>& keys = sp.keys;
+    const std::vector<uint32_t>& ids = sp.ids;
+    const float scene_scale = sp.scene_scale;
+    const double t_morton = sp.t_morton, t_sort = sp.t_sort;
+    cpu::Stopwatch sw;
 
     HostBvh bvh;
     bvh.tris.resize(n);
@@ -79,11 +78,10 @@ HostBvh build_lbvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats*
 HostBvh build_bvh_cpu(const MeshView& mesh, const BuildConfig& cfg, BuildStats* stats) {
     validate_config(cfg);
     validate_mesh(mesh, "mesh");
-    const bool clustered = cfg.builder == Builder::ploc || cfg.builder == Builder::hploc;
-    HostBvh bvh = cfg.builder == Builder::sah    ? build_sah_cpu(mesh, cfg, stats)
-                  : cfg.builder == Builder::sbvh ? build_sbvh_cpu(mesh, cfg, stats)
-                  : clustered                    ? build_ploc_cpu(mesh, cfg, stats)
-                                                 : build_lbvh_cpu(mesh, cfg, stats);
+    HostBvh bvh = cfg.builder == Builder::sah          ? build_sah_cpu(mesh, cfg, stats)
+                  : cfg.builder == Builder::sbvh       ? build_sbvh_cpu(mesh, cfg, stats)
+                  : is_clustering_builder(cfg.builder) ? build_ploc_cpu(mesh, cfg, stats)
+                                                       : build_lbvh_cpu(mesh, cfg, stats);
     const BvhStats s = compute_bvh_stats(bvh.view());
     bvh.depth = s.depth;
     if (stats) stats->bvh = s;

@@ -10,6 +10,7 @@
 #include "grove/mesh.hpp"
 #include "src/core/lbvh.hpp"
 #include "src/cpu/parallel.hpp"
+#include "src/cpu/timer.hpp"
 
 namespace grove {
 
@@ -48,6 +49,25 @@ void sort_pairs(std::vector<Key>& keys, std::vector<uint32_t>& ids) {
         keys[i] = pairs[i].first;
         ids[i] = pairs[i].second;
     });
+}
+
+// Stages 1 and 2, timed: the Morton-sorted keys and triangle ids and the scene scale.
+template <class Key>
+struct SortedPrims {
+    std::vector<Key> keys;
+    std::vector<uint32_t> ids;
+    float scene_scale = 0;
+    double t_morton = 0, t_sort = 0;
+};
+template <class Key>
+SortedPrims<Key> sort_prims(const MeshView& m) {
+    cpu::Stopwatch sw;
+    SortedPrims<Key> p;
+    p.scene_scale = morton_codes<Key>(m, p.keys, p.ids);
+    p.t_morton = sw.lap_ms();
+    sort_pairs<Key>(p.keys, p.ids);
+    p.t_sort = sw.lap_ms();
+    return p;
 }
 
 // The whole mesh as one leaf (n <= max_leaf), triangles in the sorted order.

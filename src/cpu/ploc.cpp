@@ -90,14 +90,11 @@ void layout_cluster_tree(const MeshView& m, const std::vector<uint32_t>& ids, fl
 // Morton codes, sort, clustering (PLOC's rounds or H-PLOC's climb), layout.
 template <class Key>
 HostBvh build_clustered(const MeshView& m, const BuildConfig& cfg, BuildStats* stats) {
-    cpu::Stopwatch sw;
     const int n = static_cast<int>(m.triangle_count);
-    std::vector<Key> keys;
-    std::vector<uint32_t> ids;
-    const float scale = morton_codes<Key>(m, keys, ids);
-    const double t_morton = sw.lap_ms();
-    sort_pairs<Key>(keys, ids);
-    const double t_sort = sw.lap_ms();
+    const SortedPrims<Key> sp = sort_prims<Key>(m);
+    const std::vector<uint32_t>& ids = sp.ids;
+    const float scale = sp.scene_scale;
+    cpu::Stopwatch sw;
     HostBvh bvh;
     double t_cluster = 0;
     if (n <= cfg.max_leaf_size) {
@@ -107,7 +104,7 @@ HostBvh build_clustered(const MeshView& m, const BuildConfig& cfg, BuildStats* s
         cpu::for_each_index(n,
                             [&](int64_t i) { ploc_init_step(m, ids.data(), scale, cl.data(), static_cast<int>(i)); });
         if (cfg.builder == Builder::hploc)
-            hploc_climb<Key>(keys, cl, hploc_radius(cfg.ploc_radius), tree);
+            hploc_climb<Key>(sp.keys, cl, hploc_radius(cfg.ploc_radius), tree);
         else
             ploc_rounds(cl, cfg.ploc_radius, tree);
         t_cluster = sw.lap_ms();
@@ -116,8 +113,9 @@ HostBvh build_clustered(const MeshView& m, const BuildConfig& cfg, BuildStats* s
     }
     const double t_layout = sw.lap_ms();
     if (stats) {
-        stats->stages_ms = {{"morton", t_morton}, {"sort", t_sort}, {"clustering", t_cluster}, {"layout", t_layout}};
-        stats->total_ms = t_morton + t_sort + t_cluster + t_layout;
+        stats->stages_ms = {
+            {"morton", sp.t_morton}, {"sort", sp.t_sort}, {"clustering", t_cluster}, {"layout", t_layout}};
+        stats->total_ms = sp.t_morton + sp.t_sort + t_cluster + t_layout;
     }
     return bvh;
 }

@@ -260,7 +260,7 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
     mark(2);
 
     int32_t node_count = 0;
-    const bool ploc = cfg.builder == Builder::ploc || cfg.builder == Builder::hploc;
+    const bool ploc = is_clustering_builder(cfg.builder);
     if (n <= max_leaf) {
         single_leaf_kernel<<<1, 1, 0, st>>>(m, ids, small, n, nodes, tris);
         GROVE_CUDA_CHECK_LAUNCH("single_leaf_kernel");
@@ -360,7 +360,7 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
 
 void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     Impl& w = *impl_;
-    if ((cfg.builder == Builder::ploc || cfg.builder == Builder::hploc) && n > w.ploc_capacity) {
+    if (is_clustering_builder(cfg.builder) && n > w.ploc_capacity) {
         const int64_t cap = std::max<int64_t>(n, 2);
         w.ploc_capacity = -1;  // as below: claim nothing until the buffer has grown
         w.ploc.reserve(ploc_scratch_bytes(cap));
