@@ -17,10 +17,11 @@ namespace grove::cuda {
 
 // ---- workspace ----
 struct BuildWorkspace::Impl {
-    int64_t capacity = -1;
+    int64_t capacity = -1;  // of the buffers every builder uses (keys, ids, CUB's temp)
     int key_bytes = 0;
     DeviceBuffer keys[2], ids[2];
-    DeviceBuffer info, leaf_up, flags, out_index, slot, visits;
+    DeviceBuffer info, leaf_up, flags, out_index, slot, visits;  // the LBVH's only
+    int64_t lbvh_capacity = -1;
     DeviceBuffer cub_temp;
     size_t cub_bytes = 0;
     DeviceBuffer ploc;  // PLOC's scratch (ploc_scratch_bytes), grown by reserve() for PLOC configs
@@ -360,30 +361,37 @@ BuildStats build(const MeshView& m, const BuildConfig& cfg, BuildWorkspace::Impl
 
 void BuildWorkspace::reserve(int64_t n, const BuildConfig& cfg) {
     Impl& w = *impl_;
-    if (is_clustering_builder(cfg.builder) && n > w.ploc_capacity) {
+    // Out of memory below leaves some buffers freed: until every buffer of a group has grown,
+    // its capacity claims nothing, or the next call that fits the old capacity would build into
+    // a freed buffer. And never below what earlier calls asked for: a later call that fits
+    // returns without growing anything, so every size must hold for every buffer of its group.
+    const bool clustering = is_clustering_builder(cfg.builder);
+    if (clustering && n > w.ploc_capacity) {
         const int64_t cap = std::max<int64_t>(n, 2);
-        w.ploc_capacity = -1;  // as below: claim nothing until the buffer has grown
+        w.ploc_capacity = -1;
         w.ploc.reserve(ploc_scratch_bytes(cap));
         w.ploc_capacity = cap;
     }
+    // The LBVH's own arrays: not for PLOC and H-PLOC, which have theirs above.
+    if (!clustering && n > w.lbvh_capacity) {
+        const int64_t cap = std::max<int64_t>({n, w.lbvh_capacity, 2});
+        w.lbvh_capacity = -1;
+        w.info.reserve(sizeof(KarrasInfo) * cap);
+        w.leaf_up.reserve(4 * cap);
+        w.flags.reserve(4 * cap);
+        w.out_index.reserve(4 * cap);
+        w.slot.reserve(2 * sizeof(BoxSlot) * cap);
+        w.visits.reserve(4 * cap);
+        w.lbvh_capacity = cap;
+    }
     const int kb = cfg.morton_bits == 63 ? 8 : 4;
     if (n <= w.capacity && kb <= w.key_bytes) return;
-    // Never below what earlier calls asked for: a later call that fits the capacity and the key
-    // width returns above without growing anything, so both must hold for every buffer.
     n = std::max<int64_t>({n, w.capacity, 2});
     const int key_bytes = std::max(kb, w.key_bytes);
-    // Out of memory below leaves some buffers freed: until every one has grown, claim nothing,
-    // or the next call that fits the old capacity would build into a freed buffer.
     w.capacity = -1;
     w.key_bytes = 0;
     for (auto& b : w.keys) b.reserve(static_cast<size_t>(key_bytes) * n);
     for (auto& b : w.ids) b.reserve(4 * n);
-    w.info.reserve(sizeof(KarrasInfo) * n);
-    w.leaf_up.reserve(4 * n);
-    w.flags.reserve(4 * n);
-    w.out_index.reserve(4 * n);
-    w.slot.reserve(2 * sizeof(BoxSlot) * n);
-    w.visits.reserve(4 * n);
     w.cub_bytes = std::max({sort_temp_bytes(n, 4), sort_temp_bytes(n, 8), ploc_scan_temp_bytes(n)});
     w.cub_temp.reserve(w.cub_bytes);
     w.small.reserve(sizeof(SmallBlock));

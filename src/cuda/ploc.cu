@@ -20,9 +20,11 @@ void exclusive_sum(const PlocScratch& s, const int32_t* in, int32_t* out, int n,
     GROVE_CUDA_CHECK(cub::DeviceScan::ExclusiveSum(s.cub_temp, bytes, in, out, n, st));
 }
 
-// totals[slot] = the scan's total (its last position plus its last flag).
-__global__ void scan_total_kernel(const int32_t* flag, const int32_t* pos, int n, int32_t* totals, int slot) {
-    totals[slot] = pos[n - 1] + flag[n - 1];
+// totals[0, 2) = both scans' totals (each its last position plus its last flag).
+__global__ void scan_totals_kernel(const int32_t* merge_flag, const int32_t* merge_pos, const int32_t* keep_flag,
+                                   const int32_t* keep_pos, int n, int32_t* totals) {
+    totals[0] = merge_pos[n - 1] + merge_flag[n - 1];
+    totals[1] = keep_pos[n - 1] + keep_flag[n - 1];
 }
 
 // ---- H-PLOC ----
@@ -249,10 +251,8 @@ void ploc_cluster_device(const MeshView& m, const uint32_t* ids, const float* sc
             max_blocks);
         exclusive_sum(s, merge_flag, merge_pos, c, st);
         exclusive_sum(s, keep_flag, keep_pos, c, st);
-        scan_total_kernel<<<1, 1, 0, st>>>(merge_flag, merge_pos, c, s.totals, 0);
-        GROVE_CUDA_CHECK_LAUNCH("scan_total_kernel");
-        scan_total_kernel<<<1, 1, 0, st>>>(keep_flag, keep_pos, c, s.totals, 1);
-        GROVE_CUDA_CHECK_LAUNCH("scan_total_kernel");
+        scan_totals_kernel<<<1, 1, 0, st>>>(merge_flag, merge_pos, keep_flag, keep_pos, c, s.totals);
+        GROVE_CUDA_CHECK_LAUNCH("scan_totals_kernel");
         GROVE_CUDA_CHECK(cudaMemcpyAsync(s.host, s.totals, 2 * sizeof(int32_t), cudaMemcpyDeviceToHost, st));
         GROVE_CUDA_CHECK(cudaStreamSynchronize(st));
         const int32_t merges = s.host[0], kept = s.host[1];
