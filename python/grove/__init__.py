@@ -246,7 +246,7 @@ def load(spec=""):
 
 
 def build(mesh, builder="lbvh", device="auto", leaf_size=4, variant="baseline", morton_bits=30,
-          sah_bins=16):
+          sah_bins=16, *, ploc_radius=16, sbvh_alpha=1e-5, sbvh_budget=1.0):
     """Builds a BVH over a Mesh (or a Scene's mesh).
 
     builder: "lbvh" (Karras 2012, on the CPU or the GPU), "ploc" (Meister & Bittner 2018's
@@ -255,12 +255,18 @@ def build(mesh, builder="lbvh", device="auto", leaf_size=4, variant="baseline", 
     spatial splits, Stich et al. 2009; a triangle may lie in several leaves); the last two are
     built on the CPU and uploaded for device="cuda". device: "cpu", "cuda", "cuda:N" or "auto" (CUDA when
     available). variant: "baseline", "shared" or "fused" (LBVH stage 4). morton_bits: 30 or 63.
+    sah_bins: bins of the SAH and SBVH object splits (2..256). ploc_radius: PLOC's and H-PLOC's
+    nearest-neighbour window, clusters on either side (1..256; H-PLOC uses at most 31).
+    sbvh_alpha: spatial splits are tried where the object split's children overlap by more than
+    this times the root's area (0..1); sbvh_budget: at most (1 + budget) times the triangles as
+    references (0..16).
     """
     if isinstance(mesh, Scene):
         mesh = mesh.mesh
     if not isinstance(mesh, Mesh):
         raise TypeError(f"build() takes a grove.Mesh or grove.Scene, got {type(mesh).__name__}")
-    return Bvh(_grove._build(mesh, builder, device, leaf_size, variant, morton_bits, sah_bins))
+    return Bvh(_grove._build(mesh, builder, device, leaf_size, variant, morton_bits, sah_bins, ploc_radius,
+                             sbvh_alpha, sbvh_budget))
 
 
 def primary_rays(scene, view=0, width=None, height=None, *, device="cpu", framework=None,

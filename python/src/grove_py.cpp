@@ -539,7 +539,8 @@ Where where_by_name(const std::string& device) {
 }
 
 PyBvh* build(const PyMesh& pm, const std::string& builder, const std::string& device, int leaf_size,
-             const std::string& variant, int morton_bits, int sah_bins) {
+             const std::string& variant, int morton_bits, int sah_bins, int ploc_radius, float sbvh_alpha,
+             float sbvh_budget) {
     BuildConfig cfg = input_checked([&] {
         BuildConfig c;
         c.builder = parse_builder(builder);
@@ -547,6 +548,9 @@ PyBvh* build(const PyMesh& pm, const std::string& builder, const std::string& de
         c.morton_bits = morton_bits;
         c.max_leaf_size = leaf_size;
         c.sah_bins = sah_bins;
+        c.ploc_radius = ploc_radius;
+        c.sbvh_alpha = sbvh_alpha;
+        c.sbvh_budget = sbvh_budget;
         validate_config(c);
         return c;
     });
@@ -1115,6 +1119,9 @@ NB_MODULE(_grove, m) {
                          d["morton_bits"] = b.cfg.morton_bits;
                          d["leaf_size"] = b.cfg.max_leaf_size;
                          d["sah_bins"] = b.cfg.sah_bins;
+                         d["ploc_radius"] = b.cfg.ploc_radius;
+                         d["sbvh_alpha"] = b.cfg.sbvh_alpha;
+                         d["sbvh_budget"] = b.cfg.sbvh_budget;
                          return d;
                      })
         .def_prop_ro("mesh", [](const PyBvh& b) { return PyMesh{b.mesh}; })
@@ -1136,7 +1143,7 @@ NB_MODULE(_grove, m) {
              "check"_a);
 
     m.def("_build", &build, "mesh"_a, "builder"_a, "device"_a, "leaf_size"_a, "variant"_a, "morton_bits"_a,
-          "sah_bins"_a, nb::rv_policy::take_ownership);
+          "sah_bins"_a, "ploc_radius"_a, "sbvh_alpha"_a, "sbvh_budget"_a, nb::rv_policy::take_ownership);
     m.def("_load_scene", &load_scene_py, "spec"_a);
     m.def("_primary_rays", &primary_rays, "scene"_a, "view"_a, "width"_a, "height"_a, "device"_a, "stream"_a,
           "framework"_a);

@@ -318,3 +318,22 @@ def test_tile_order(scene, bvh):
     assert grove.tile_order(0, 3).shape == (0,)
     with pytest.raises(grove.GroveError, match="tile_order"):
         grove.tile_order(4, 4, (0, 4))
+
+
+@pytest.mark.parametrize("builder", ["ploc", "hploc"])
+def test_ploc_radius(scene, builder):
+    # A wider window finds better neighbours: the tree's SAH cost drops.
+    narrow = grove.build(scene.mesh, builder=builder, device="cpu", ploc_radius=1)
+    wide = grove.build(scene.mesh, builder=builder, device="cpu", ploc_radius=16)
+    narrow.validate()
+    wide.validate()
+    assert narrow.config["ploc_radius"] == 1 and wide.config["ploc_radius"] == 16
+    assert wide.stats["sah_cost"] < narrow.stats["sah_cost"]
+
+
+def test_sbvh_options(scene):
+    # No spatial splits without budget: exactly one reference per triangle.
+    b = grove.build(scene.mesh, builder="sbvh", device="cpu", sbvh_budget=0.0)
+    b.validate()
+    assert b.reference_count == b.triangle_count
+    assert b.config["sbvh_budget"] == 0.0 and b.config["sbvh_alpha"] == pytest.approx(1e-5)

@@ -91,6 +91,12 @@ def test_bad_build_options(scene):
         grove.build(scene, morton_bits=31)
     with pytest.raises(ValueError, match="max_leaf_size"):
         grove.build(scene, leaf_size=16)
+    with pytest.raises(ValueError, match="ploc_radius must be in 1..256"):
+        grove.build(scene, builder="hploc", ploc_radius=0)
+    with pytest.raises(ValueError, match="sbvh_alpha"):
+        grove.build(scene, builder="sbvh", sbvh_alpha=float("nan"))
+    with pytest.raises(ValueError, match="sbvh_budget"):
+        grove.build(scene, builder="sbvh", sbvh_budget=-1)
     with pytest.raises(ValueError, match="unknown device"):
         grove.build(scene, device="tpu")
     with pytest.raises(TypeError, match="grove.Mesh"):
