@@ -26,13 +26,10 @@ using namespace grove;
 
 namespace {
 
-BuildConfig make_config(const std::string& builder, const std::string& variant, int bits, int leaf, int radius) {
-    BuildConfig c;
+// The parsed options' config: the numbers bound to it directly, builder and variant by name.
+BuildConfig make_config(const std::string& builder, const std::string& variant, BuildConfig c) {
     c.builder = parse_builder(builder);
     c.variant = parse_variant(variant);
-    c.morton_bits = bits;
-    c.max_leaf_size = leaf;
-    c.ploc_radius = radius;
     validate_config(c);
     return c;
 }
@@ -115,7 +112,8 @@ int main(int argc, char** argv) {
 
     std::string scene, builder = "lbvh", variant = "baseline", device = "auto", kernel, out = "grove.png";
     std::string rays_path, hits_path, mode = "ao";
-    int bits = 30, leaf = 4, radius = BuildConfig{}.ploc_radius, view = 0, width = 0, height = 0, spp = 32;
+    BuildConfig bcfg;
+    int view = 0, width = 0, height = 0, spp = 32;
     bool any_hit = false, validate = false, cwbvh = false;
 
     auto* info = app.add_subcommand("info", "Print a scene's counts, bounds and views");
@@ -125,10 +123,19 @@ int main(int argc, char** argv) {
         c->add_option("--builder", builder, "lbvh, sah, sbvh (spatial splits), ploc or hploc")->check(CLI::IsMember({"lbvh", "sah", "sbvh", "ploc", "hploc"}));
         c->add_option("--variant", variant, "LBVH variant: baseline, shared or fused")
             ->check(CLI::IsMember({"baseline", "shared", "fused"}));
-        c->add_option("--bits", bits, "Morton key bits: 30 or 63")->check(CLI::IsMember({30, 63}));
-        c->add_option("--leaf-size", leaf, "maximum triangles per leaf")->check(CLI::Range(1, max_leaf_size_limit));
-        c->add_option("--ploc-radius", radius, "PLOC and H-PLOC: nearest-neighbour window on either side (H-PLOC: at most 31)")
-            ->check(CLI::Range(1, 256));
+        c->add_option("--bits", bcfg.morton_bits, "Morton key bits: 30 or 63")->check(CLI::IsMember({30, 63}));
+        c->add_option("--leaf-size", bcfg.max_leaf_size, "maximum triangles per leaf")
+            ->check(CLI::Range(1, max_leaf_size_limit));
+        c->add_option("--ploc-radius", bcfg.ploc_radius,
+                      "PLOC and H-PLOC: nearest-neighbour window on either side (H-PLOC: at most 31)")
+            ->check(CLI::Range(1, ploc_max_radius));
+        c->add_option("--sah-bins", bcfg.sah_bins, "binned SAH and SBVH object splits: bins per axis")
+            ->check(CLI::Range(2, 256));
+        c->add_option("--sbvh-alpha", bcfg.sbvh_alpha,
+                      "SBVH: try spatial splits where object-split children overlap by more than this x root area")
+            ->check(CLI::Range(0.0f, 1.0f));
+        c->add_option("--sbvh-budget", bcfg.sbvh_budget, "SBVH: at most (1 + budget) x the triangles as references")
+            ->check(CLI::Range(0.0f, 16.0f));
         c->add_option("--device", device, "cpu, cuda or auto")->check(CLI::IsMember({"cpu", "cuda", "gpu", "auto"}));
     };
     auto* build = app.add_subcommand("build", "Build a BVH and print statistics and timings");
@@ -213,7 +220,7 @@ int main(int argc, char** argv) {
             progress("loading " + (scene.empty() ? default_scene_spec() : scene));
             const Scene s = load_scene(scene);
             progress(fmt::format("building {} ({} triangles) on {}", builder, s.mesh.triangle_count(), to_string(dev)));
-            const Accel a(s.mesh, make_config(builder, variant, bits, leaf, radius), dev);
+            const Accel a(s.mesh, make_config(builder, variant, bcfg), dev);
             print_build(a, s.mesh.triangle_count());
             if (validate) {
                 validate_bvh(a.host_bvh().view(), s.mesh.view(), builder == "sbvh");
@@ -238,7 +245,7 @@ int main(int argc, char** argv) {
             const Scene s = load_scene(scene);
             const int w = width ? width : s.width, h = height ? height : s.height;
             progress(fmt::format("building {} ({} triangles) on {}", builder, s.mesh.triangle_count(), to_string(dev)));
-            const Accel a(s.mesh, make_config(builder, variant, bits, leaf, radius), dev);
+            const Accel a(s.mesh, make_config(builder, variant, bcfg), dev);
             progress(fmt::format("rendering view {} ({}x{}, {}{})", view, w, h, mode,
                                  mode == "ao" ? fmt::format(", {} spp", spp) : ""));
             const auto img = render(s, a, view, parse_render_mode(mode), w, h, spp, kernel);
@@ -251,7 +258,7 @@ int main(int argc, char** argv) {
             validate_rays(rays.data(), static_cast<int64_t>(rays.size()));
             progress("loading " + (scene.empty() ? default_scene_spec() : scene));
             const Scene s = load_scene(scene);
-            const Accel a(s.mesh, make_config(builder, variant, bits, leaf, radius), dev);
+            const Accel a(s.mesh, make_config(builder, variant, bcfg), dev);
             progress(fmt::format("tracing {} rays ({})", rays.size(), any_hit ? "any hit" : "closest hit"));
             const std::vector<Hit> hits = a.trace(rays, any_hit, kernel);
             write_hits(hits_path, hits);

@@ -31,6 +31,8 @@ struct alignas(16) BvhNode {
 static_assert(sizeof(BvhNode) == 64, "BvhNode is 64 bytes");
 
 constexpr int max_leaf_size_limit = 15;
+// BuildConfig::ploc_radius: at most this many clusters on either side.
+constexpr int ploc_max_radius = 256;
 constexpr int64_t max_triangles = int64_t(1) << 27;
 
 GROVE_HD int32_t make_leaf_ref(int32_t first, int32_t count) { return ~((first << 4) | count); }

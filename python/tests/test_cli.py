@@ -1,6 +1,7 @@
 """The package and the grove CLI (GROVE_CLI) give the same answers on the same scene and rays:
 grove trace reads RAYS.bin and writes HITS.bin, written and read here with plain numpy."""
 import os
+import re
 import subprocess
 
 import numpy as np
@@ -151,3 +152,21 @@ def test_render_matches_cli(cli, tmp_path, device, mode):
     np.testing.assert_array_equal(img, read_png(out))
     grove.write_png(tmp_path / "py.png", img)
     np.testing.assert_array_equal(read_png(tmp_path / "py.png"), img)
+
+
+@pytest.mark.parametrize("cli_opts,opts", [
+    (["--builder", "hploc", "--ploc-radius", "1"], dict(builder="hploc", ploc_radius=1)),
+    (["--builder", "ploc", "--ploc-radius", "40"], dict(builder="ploc", ploc_radius=40)),
+    (["--builder", "sbvh", "--sah-bins", "8", "--sbvh-budget", "0.25", "--sbvh-alpha", "0"],
+     dict(builder="sbvh", sah_bins=8, sbvh_budget=0.25, sbvh_alpha=0.0)),
+], ids=["hploc-r1", "ploc-r40", "sbvh-opts"])
+def test_build_options_match_python(cli, cli_opts, opts):
+    # The CLI's build options reach the builder as Python's do: the same tree, so the same cost.
+    spec = "terrain:5000:2"
+    out = subprocess.run([cli, "build", spec, "--device", "cpu", *cli_opts], capture_output=True, text=True,
+                         check=True).stdout
+    cost = float(re.search(r"^sah_cost\s+([0-9.]+)", out, re.M).group(1))
+    b = grove.build(grove.load_scene(spec), device="cpu", **opts)
+    assert cost == pytest.approx(b.stats["sah_cost"], abs=1e-3)
+    default = grove.build(grove.load_scene(spec), device="cpu", builder=opts["builder"])
+    assert b.stats["sah_cost"] != default.stats["sah_cost"]  # the options changed the tree

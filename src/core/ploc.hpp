@@ -15,8 +15,6 @@
 
 namespace grove {
 
-constexpr int ploc_max_radius = 256;
-
 // half_area, rounded as on the host. Never NaN (huge boxes give +inf), so the orders below are
 // total.
 GROVE_HD float half_area_rn(const Aabb& m) {
