@@ -251,44 +251,61 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
             for (const auto& b : opt.builders)
                 for (const auto& v : opt.variants)
                     for (int bits : opt.key_bits)
-                        for (int nb : blocks) {
-                            BuildConfig cfg;
-                            cfg.builder = parse_builder(b);
-                            cfg.variant = parse_variant(v);
-                            cfg.morton_bits = bits;
-                            cfg.max_leaf_size = opt.leaf_size;
-                            cfg.block_count = nb;
-                            if (cfg.builder != Builder::lbvh && v != opt.variants.front()) continue;  // LBVH's variants
-                            if (is_cpu_builder(cfg.builder) && (bits != opt.key_bits.front() || nb != blocks.front()))
-                                continue;
-                            if (is_cpu_builder(cfg.builder) && gpu) continue;  // SAH and SBVH are CPU builders
-                            progress(fmt::format("{}: build {} {} {}-bit blocks={} ({}+{} runs)", s.name, b, v, bits, nb,
-                                                 opt.warmup, opt.repeat));
-                            std::vector<std::vector<double>> stage_samples;
-                            std::vector<std::string> stage_names;
-                            std::vector<double> totals;
-                            BvhStats bs;
-                            for (int r = 0; r < opt.warmup + opt.repeat; ++r) {
-                                const BuildResult br = be->build(s, cfg);
-                                if (r < opt.warmup) continue;
-                                if (stage_names.empty())
-                                    for (const auto& st : br.stages_ms) stage_names.push_back(st.first);
-                                stage_samples.resize(stage_names.size());
-                                for (size_t k = 0; k < br.stages_ms.size(); ++k) stage_samples[k].push_back(br.stages_ms[k].second);
-                                totals.push_back(br.total_ms);
-                                bs = br.bvh;
+                        for (int nb : blocks)
+                            for (int radius : opt.ploc_radii) {
+                                BuildConfig cfg;
+                                cfg.builder = parse_builder(b);
+                                cfg.variant = parse_variant(v);
+                                cfg.morton_bits = bits;
+                                cfg.max_leaf_size = opt.leaf_size;
+                                cfg.block_count = nb;
+                                cfg.ploc_radius = radius;
+                                validate_config(cfg);
+                                const bool clustering = is_clustering_builder(cfg.builder);
+                                if (cfg.builder != Builder::lbvh && v != opt.variants.front())
+                                    continue;  // LBVH's variants
+                                if (is_cpu_builder(cfg.builder) &&
+                                    (bits != opt.key_bits.front() || nb != blocks.front()))
+                                    continue;
+                                if (!clustering && radius != opt.ploc_radii.front()) continue;  // the radius is theirs
+                                if (is_cpu_builder(cfg.builder) && gpu) continue;  // SAH and SBVH are CPU builders
+                                progress(fmt::format("{}: build {} {} {}-bit blocks={}{} ({}+{} runs)", s.name, b, v,
+                                                     bits, nb, clustering ? fmt::format(" radius={}", radius) : "",
+                                                     opt.warmup, opt.repeat));
+                                std::vector<std::vector<double>> stage_samples;
+                                std::vector<std::string> stage_names;
+                                std::vector<double> totals;
+                                BvhStats bs;
+                                for (int r = 0; r < opt.warmup + opt.repeat; ++r) {
+                                    const BuildResult br = be->build(s, cfg);
+                                    if (r < opt.warmup) continue;
+                                    if (stage_names.empty())
+                                        for (const auto& st : br.stages_ms) stage_names.push_back(st.first);
+                                    stage_samples.resize(stage_names.size());
+                                    for (size_t k = 0; k < br.stages_ms.size(); ++k)
+                                        stage_samples[k].push_back(br.stages_ms[k].second);
+                                    totals.push_back(br.total_ms);
+                                    bs = br.bvh;
+                                }
+                                nlohmann::ordered_json stages = nlohmann::ordered_json::object();
+                                for (size_t k = 0; k < stage_names.size(); ++k)
+                                    stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
+                                const Summary tot = summarize(totals);
+                                out["build"].push_back({{"scene", s.name},
+                                                        {"triangles", tris},
+                                                        {"builder", b},
+                                                        {"variant", cfg.builder == Builder::lbvh ? v : ""},
+                                                        {"key_bits", bits},
+                                                        {"block_count", nb},
+                                                        {"leaf_size", opt.leaf_size},
+                                                        {"stages_ms", stages},
+                                                        {"total_ms", to_json(tot)},
+                                                        {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
+                                                        {"sah_cost", bs.sah_cost},
+                                                        {"depth", bs.depth}});
+                                if (clustering) out["build"].back()["ploc_radius"] = radius;
+                                record_done();
                             }
-                            nlohmann::ordered_json stages = nlohmann::ordered_json::object();
-                            for (size_t k = 0; k < stage_names.size(); ++k) stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
-                            const Summary tot = summarize(totals);
-                            out["build"].push_back({{"scene", s.name}, {"triangles", tris}, {"builder", b},
-                                                    {"variant", cfg.builder == Builder::lbvh ? v : ""},
-                                                    {"key_bits", bits}, {"block_count", nb}, {"leaf_size", opt.leaf_size},
-                                                    {"stages_ms", stages}, {"total_ms", to_json(tot)},
-                                                    {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
-                                                    {"sah_cost", bs.sah_cost}, {"depth", bs.depth}});
-                            record_done();
-                        }
         if (opt.build_only) continue;
 
         // Traversal on each builder's tree (SAH trees come from the CPU); all views summed.
@@ -296,6 +313,7 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
         BuildConfig cfg;
         cfg.builder = parse_builder(trace_builder);
         cfg.max_leaf_size = opt.leaf_size;
+        cfg.ploc_radius = opt.ploc_radii.front();
         be->build(s, cfg);
         const int w = opt.width ? opt.width : (gpu ? s.width : 256);
         const int h = opt.height ? opt.height : (gpu ? s.height : 192);
@@ -347,6 +365,7 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
                                             {"hit_fraction", rays ? static_cast<double>(hit) / rays : 0.0},
                                             {"checksum", fmt::format("{:016x}", checksum)}};
                     if (sorted) rec["sort_ms"] = to_json(summarize(sort_ms));
+                    if (is_clustering_builder(cfg.builder)) rec["ploc_radius"] = cfg.ploc_radius;
                     out["trace"].push_back(rec);
                     record_done();
                 }
@@ -364,6 +383,11 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
 void print_table(const nlohmann::ordered_json& r) {
     const auto& d = r["meta"]["device"];
     fmt::print("grove bench on {} ({})\n", d.value("name", "?"), r["meta"].value("backend", "?"));
+    // PLOC's and H-PLOC's radius beside the builder ("hploc/16").
+    auto builder_of = [](const nlohmann::ordered_json& rec) {
+        const std::string b = rec["builder"].get<std::string>();
+        return rec.contains("ploc_radius") ? fmt::format("{}/{}", b, rec["ploc_radius"].get<int>()) : b;
+    };
     if (!r["build"].empty()) {
         fmt::print("\n{:<22} {:>10} {:<8} {:<8} {:>4} {:>6} {:>10} {:>10} {:>9}   stages (median ms)\n", "scene", "tris",
                    "builder", "variant", "bits", "blocks", "total ms", "Mtri/s", "SAH");
@@ -371,7 +395,7 @@ void print_table(const nlohmann::ordered_json& r) {
             std::string stages;
             for (const auto& [k, v] : b["stages_ms"].items()) stages += fmt::format(" {}={:.3f}", k, v["median"].get<double>());
             fmt::print("{:<22} {:>10} {:<8} {:<8} {:>4} {:>6} {:>10.3f} {:>10.1f} {:>9.2f}  {}\n",
-                       b["scene"].get<std::string>(), b["triangles"].get<int64_t>(), b["builder"].get<std::string>(),
+                       b["scene"].get<std::string>(), b["triangles"].get<int64_t>(), builder_of(b),
                        b["variant"].get<std::string>(), b["key_bits"].get<int>(), b["block_count"].get<int>(),
                        b["total_ms"]["median"].get<double>(), b["mtris_per_s"].get<double>(),
                        b["sah_cost"].get<double>(), stages);
@@ -383,7 +407,7 @@ void print_table(const nlohmann::ordered_json& r) {
         for (const auto& t : r["trace"]) {
             const auto& m = t["mrays_per_s"];
             fmt::print("{:<22} {:<8} {:<5} {:<22} {:<6} {:<8} {:>11} {:>10.1f} {:>21} {:>6.3f}\n",
-                       t["scene"].get<std::string>(), t["ray_type"].get<std::string>(), t["builder"].get<std::string>(),
+                       t["scene"].get<std::string>(), t["ray_type"].get<std::string>(), builder_of(t),
                        t["kernel"].get<std::string>(), t["mode"].get<std::string>(), t.value("ray_order", "unsorted"),
                        t["rays"].get<int64_t>(), m["median"].get<double>(),
                        fmt::format("[{:.1f}, {:.1f}]", m["ci_low"].get<double>(), m["ci_high"].get<double>()),

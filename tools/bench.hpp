@@ -15,6 +15,7 @@ struct Options {
     std::vector<std::string> builders{"lbvh"};
     std::vector<std::string> variants{"baseline"};
     std::vector<int> key_bits{30};
+    std::vector<int> ploc_radii{16};     // PLOC and H-PLOC builds sweep these; their trees use the first
     std::vector<std::string> kernels;    // empty: the device's default kernel
     std::vector<std::string> ray_types{"primary", "ao", "diffuse"};
     std::vector<std::string> modes{"same"};  // same (re-trace one batch) | fresh (L2 flushed)

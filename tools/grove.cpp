@@ -170,6 +170,11 @@ int main(int argc, char** argv) {
     bch->add_option("--builder", bo.builders, "builders")->delimiter(',');
     bch->add_option("--variant", bo.variants, "LBVH variants")->delimiter(',');
     bch->add_option("--bits", bo.key_bits, "Morton key bits")->delimiter(',');
+    bch->add_option("--ploc-radius", bo.ploc_radii,
+                    "PLOC and H-PLOC: nearest-neighbour windows to sweep in builds (their trees are traced with the "
+                    "first)")
+        ->delimiter(',')
+        ->check(CLI::Range(1, ploc_max_radius));
     bch->add_option("--kernel", bo.kernels, "kernels (default: the device's default; 'all' for every one)")
         ->delimiter(',');
     bch->add_option("--rays", bo.ray_types, "ray types: primary, ao, diffuse")->delimiter(',');

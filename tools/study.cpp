@@ -59,11 +59,10 @@ json toml_to_json(const toml::node& n, const std::string& path, Lines& lines, co
                 "): dates and times are not study values");
 }
 
-const std::vector<std::string> part_keys = {"name",     "description", "scenes",     "device",     "builders",
-                                            "variants", "key_bits",    "blocks",     "kernels",    "ray_types",
-                                            "modes",    "views",       "width",      "height",     "samples",
-                                            "warmup",   "repeat",      "build_only", "trace_only", "leaf_size",
-                                            "ray_orders"};
+const std::vector<std::string> part_keys = {
+    "name",    "description", "scenes",     "device",    "builders",   "variants",   "key_bits", "blocks",
+    "kernels", "ray_types",   "modes",      "views",     "width",      "height",     "samples",  "warmup",
+    "repeat",  "build_only",  "trace_only", "leaf_size", "ray_orders", "ploc_radius"};
 const std::vector<std::string> study_keys = {"name", "description", "defaults", "parts"};
 
 std::string join(const std::vector<std::string>& v, const char* sep = ", ") {
@@ -235,6 +234,7 @@ Part parse_part(const json& part, const json& defaults, size_t index, const std:
     if (auto [v, k] = get("builders"); v) o.builders = rd.strings(*v, k, {"lbvh", "sah", "sbvh", "ploc", "hploc"});
     if (auto [v, k] = get("variants"); v) o.variants = rd.strings(*v, k, {"baseline", "shared", "fused"});
     if (auto [v, k] = get("key_bits"); v) o.key_bits = rd.integers(*v, k, 30, 63, {30, 63});
+    if (auto [v, k] = get("ploc_radius"); v) o.ploc_radii = rd.integers(*v, k, 1, ploc_max_radius);
     if (auto [v, k] = get("blocks"); v) o.block_counts = rd.integers(*v, k, 0, 1 << 24);
     if (auto [v, k] = get("kernels"); v) {
         o.kernels = rd.strings(*v, k);
@@ -374,6 +374,7 @@ ojson describe(const Part& p) {
             {"builders", o.builders},
             {"variants", o.variants},
             {"key_bits", o.key_bits},
+            {"ploc_radius", o.ploc_radii},
             {"blocks", o.block_counts},
             {"kernels", o.kernels},
             {"ray_types", o.ray_types},

@@ -18,7 +18,8 @@ def load(path: str) -> dict[tuple, float]:
         doc = json.load(f)
     out: dict[tuple, float] = {}
     for r in doc.get("trace", []):
-        key = (r.get("scene"), r.get("builder"), r.get("ray_type"), r.get("mode"), r.get("ray_order", "unsorted"),
+        builder = r.get("builder") if "ploc_radius" not in r else f"{r.get('builder')}/{r['ploc_radius']}"
+        key = (r.get("scene"), builder, r.get("ray_type"), r.get("mode"), r.get("ray_order", "unsorted"),
                r.get("kernel"))
         out[key] = float(r["mrays_per_s"]["median"])
     return out

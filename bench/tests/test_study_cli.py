@@ -18,6 +18,7 @@ def run(grove_bin, *args, cwd=None):
 @pytest.mark.parametrize("body, key", [
     ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nblokcs = [1, 2]\n', "parts[0].blokcs"),
     ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nkey_bits = [30, 31]\n', "parts[0].key_bits"),
+    ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nploc_radius = [0]\n', "parts[0].ploc_radius"),
     ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nrepeat = 0\n', "parts[0].repeat"),
     ('name = "x"\n[[parts]]\nscenes = ["soup:100"]\nrepeat = "5"\n', "parts[0].repeat"),
     ('name = "x"\n[[parts]]\nscenes = ["soup:lots"]\n', "parts[0].scenes"),
@@ -150,3 +151,23 @@ def test_plain_bench_marks_the_file_complete(grove_bin, tmp_path):
     doc = json.loads(out.read_text())
     assert doc["meta"]["complete"] is True and check.check_file(out) == []
     assert not (tmp_path / "b.json.tmp").exists()
+
+
+def test_ploc_radius_sweep(grove_bin, tmp_path):
+    # PLOC and H-PLOC builds sweep the radii; the other builders build once; the clustering trees
+    # are traced with the first radius, and every such record says which.
+    study = {"name": "radii", "defaults": {"device": "cpu", "warmup": 0, "repeat": 1},
+             "parts": [{"name": "r", "scenes": ["soup:300"], "builders": ["lbvh", "hploc", "ploc"],
+                        "ploc_radius": [8, 2], "kernels": ["stack"], "ray_types": "primary", "views": 1,
+                        "width": 16, "height": 8}]}
+    p = tmp_path / "radii.json"
+    p.write_text(json.dumps(study))
+    out = tmp_path / "out.json"
+    r = run(grove_bin, "--study", str(p), "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    assert check.check_file(out) == []
+    doc = json.loads(out.read_text())
+    assert [(b["builder"], b.get("ploc_radius")) for b in doc["build"]] == [
+        ("lbvh", None), ("hploc", 8), ("hploc", 2), ("ploc", 8), ("ploc", 2)]
+    assert [(t["builder"], t.get("ploc_radius")) for t in doc["trace"]] == [("lbvh", None), ("hploc", 8), ("ploc", 8)]
+    assert doc["meta"]["study"]["parts"][0]["ploc_radius"] == [8, 2]
