@@ -186,6 +186,16 @@ TEST(CudaBuild, WorkspaceReuseAcrossSizesAndKeyWidths) {
                 << mesh->triangle_count() << " triangles, " << bits << "-bit, " << to_string(b);
         }
     }
+    // The LBVH's own buffers are not grown by a clustering build: an LBVH build after an H-PLOC
+    // one of the same size must grow them although the shared buffers already fit.
+    cuda::BuildWorkspace fresh;
+    for (Builder b : {Builder::hploc, Builder::lbvh, Builder::ploc, Builder::lbvh}) {
+        BuildConfig cfg;
+        cfg.builder = b;
+        cuda::DeviceBvh d;
+        cuda::build_lbvh(dl.view(), cfg, fresh, d);
+        EXPECT_TRUE(same_tree(build_bvh_cpu(large.view(), cfg), d.download())) << "fresh workspace, " << to_string(b);
+    }
 }
 
 TEST(CudaBuild, OutOfMemoryIsAnError) {
