@@ -196,6 +196,35 @@ private:
 
 void progress(const std::string& msg) { fmt::print(stderr, "[bench] {}\n", msg); }
 
+// The build configurations a run measures, in order: every builder x variant x key width x block
+// count x PLOC radius, where each axis applies (variants: the LBVH's; key widths and block counts:
+// the GPU-capable builders'; radii: PLOC's and H-PLOC's). The CPU-only builders are not timed on
+// the GPU.
+std::vector<BuildConfig> build_configs(const Options& opt, bool gpu) {
+    const std::vector<int> blocks = opt.block_counts.empty() ? std::vector<int>{0} : opt.block_counts;
+    std::vector<BuildConfig> out;
+    for (const auto& b : opt.builders)
+        for (const auto& v : opt.variants)
+            for (int bits : opt.key_bits)
+                for (int nb : blocks)
+                    for (int radius : opt.ploc_radii) {
+                        BuildConfig cfg;
+                        cfg.builder = parse_builder(b);
+                        cfg.variant = parse_variant(v);
+                        cfg.morton_bits = bits;
+                        cfg.max_leaf_size = opt.leaf_size;
+                        cfg.block_count = nb;
+                        cfg.ploc_radius = radius;
+                        const bool cpu_only = is_cpu_builder(cfg.builder);
+                        if (cpu_only && gpu) continue;
+                        if (cfg.builder != Builder::lbvh && v != opt.variants.front()) continue;
+                        if (cpu_only && (bits != opt.key_bits.front() || nb != blocks.front())) continue;
+                        if (!is_clustering_builder(cfg.builder) && radius != opt.ploc_radii.front()) continue;
+                        out.push_back(cfg);
+                    }
+    return out;
+}
+
 }  // namespace
 
 void write_json_file(const std::string& path, const nlohmann::ordered_json& j) {
@@ -245,67 +274,47 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
         progress("loading " + spec);
         const Scene s = load_scene(spec);
         const int64_t tris = s.mesh.triangle_count();
-        // Builds: every builder x variant x key width (x block count on the GPU).
-        std::vector<int> blocks = opt.block_counts.empty() ? std::vector<int>{0} : opt.block_counts;
+        // Builds: every configuration of build_configs.
         if (!opt.trace_only)
-            for (const auto& b : opt.builders)
-                for (const auto& v : opt.variants)
-                    for (int bits : opt.key_bits)
-                        for (int nb : blocks)
-                            for (int radius : opt.ploc_radii) {
-                                BuildConfig cfg;
-                                cfg.builder = parse_builder(b);
-                                cfg.variant = parse_variant(v);
-                                cfg.morton_bits = bits;
-                                cfg.max_leaf_size = opt.leaf_size;
-                                cfg.block_count = nb;
-                                cfg.ploc_radius = radius;
-                                validate_config(cfg);
-                                const bool clustering = is_clustering_builder(cfg.builder);
-                                if (cfg.builder != Builder::lbvh && v != opt.variants.front())
-                                    continue;  // LBVH's variants
-                                if (is_cpu_builder(cfg.builder) &&
-                                    (bits != opt.key_bits.front() || nb != blocks.front()))
-                                    continue;
-                                if (!clustering && radius != opt.ploc_radii.front()) continue;  // the radius is theirs
-                                if (is_cpu_builder(cfg.builder) && gpu) continue;  // SAH and SBVH are CPU builders
-                                progress(fmt::format("{}: build {} {} {}-bit blocks={}{} ({}+{} runs)", s.name, b, v,
-                                                     bits, nb, clustering ? fmt::format(" radius={}", radius) : "",
-                                                     opt.warmup, opt.repeat));
-                                std::vector<std::vector<double>> stage_samples;
-                                std::vector<std::string> stage_names;
-                                std::vector<double> totals;
-                                BvhStats bs;
-                                for (int r = 0; r < opt.warmup + opt.repeat; ++r) {
-                                    const BuildResult br = be->build(s, cfg);
-                                    if (r < opt.warmup) continue;
-                                    if (stage_names.empty())
-                                        for (const auto& st : br.stages_ms) stage_names.push_back(st.first);
-                                    stage_samples.resize(stage_names.size());
-                                    for (size_t k = 0; k < br.stages_ms.size(); ++k)
-                                        stage_samples[k].push_back(br.stages_ms[k].second);
-                                    totals.push_back(br.total_ms);
-                                    bs = br.bvh;
-                                }
-                                nlohmann::ordered_json stages = nlohmann::ordered_json::object();
-                                for (size_t k = 0; k < stage_names.size(); ++k)
-                                    stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
-                                const Summary tot = summarize(totals);
-                                out["build"].push_back({{"scene", s.name},
-                                                        {"triangles", tris},
-                                                        {"builder", b},
-                                                        {"variant", cfg.builder == Builder::lbvh ? v : ""},
-                                                        {"key_bits", bits},
-                                                        {"block_count", nb},
-                                                        {"leaf_size", opt.leaf_size},
-                                                        {"stages_ms", stages},
-                                                        {"total_ms", to_json(tot)},
-                                                        {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
-                                                        {"sah_cost", bs.sah_cost},
-                                                        {"depth", bs.depth}});
-                                if (clustering) out["build"].back()["ploc_radius"] = radius;
-                                record_done();
-                            }
+            for (const BuildConfig& cfg : build_configs(opt, gpu)) {
+                const std::string b = to_string(cfg.builder), v = to_string(cfg.variant);
+                const bool clustering = is_clustering_builder(cfg.builder);
+                progress(fmt::format("{}: build {} {} {}-bit blocks={}{} ({}+{} runs)", s.name, b, v, cfg.morton_bits,
+                                     cfg.block_count, clustering ? fmt::format(" radius={}", cfg.ploc_radius) : "",
+                                     opt.warmup, opt.repeat));
+                std::vector<std::vector<double>> stage_samples;
+                std::vector<std::string> stage_names;
+                std::vector<double> totals;
+                BvhStats bs;
+                for (int r = 0; r < opt.warmup + opt.repeat; ++r) {
+                    const BuildResult br = be->build(s, cfg);
+                    if (r < opt.warmup) continue;
+                    if (stage_names.empty())
+                        for (const auto& st : br.stages_ms) stage_names.push_back(st.first);
+                    stage_samples.resize(stage_names.size());
+                    for (size_t k = 0; k < br.stages_ms.size(); ++k) stage_samples[k].push_back(br.stages_ms[k].second);
+                    totals.push_back(br.total_ms);
+                    bs = br.bvh;
+                }
+                nlohmann::ordered_json stages = nlohmann::ordered_json::object();
+                for (size_t k = 0; k < stage_names.size(); ++k)
+                    stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
+                const Summary tot = summarize(totals);
+                out["build"].push_back({{"scene", s.name},
+                                        {"triangles", tris},
+                                        {"builder", b},
+                                        {"variant", cfg.builder == Builder::lbvh ? v : ""},
+                                        {"key_bits", cfg.morton_bits},
+                                        {"block_count", cfg.block_count},
+                                        {"leaf_size", opt.leaf_size},
+                                        {"stages_ms", stages},
+                                        {"total_ms", to_json(tot)},
+                                        {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
+                                        {"sah_cost", bs.sah_cost},
+                                        {"depth", bs.depth}});
+                if (clustering) out["build"].back()["ploc_radius"] = cfg.ploc_radius;
+                record_done();
+            }
         if (opt.build_only) continue;
 
         // Traversal on each builder's tree (SAH trees come from the CPU); all views summed.

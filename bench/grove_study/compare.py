@@ -12,14 +12,15 @@ from __future__ import annotations
 import json
 import sys
 
+from . import builder_label
+
 
 def load(path: str) -> dict[tuple, float]:
     with open(path) as f:
         doc = json.load(f)
     out: dict[tuple, float] = {}
     for r in doc.get("trace", []):
-        builder = r.get("builder") if "ploc_radius" not in r else f"{r.get('builder')}/{r['ploc_radius']}"
-        key = (r.get("scene"), builder, r.get("ray_type"), r.get("mode"), r.get("ray_order", "unsorted"),
+        key = (r.get("scene"), builder_label(r), r.get("ray_type"), r.get("mode"), r.get("ray_order", "unsorted"),
                r.get("kernel"))
         out[key] = float(r["mrays_per_s"]["median"])
     return out

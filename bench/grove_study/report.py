@@ -42,6 +42,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 
+from grove_study import builder_label  # noqa: E402
 from grove_study import check, stats  # noqa: E402
 
 STACK_PREFIXES = ("aila_", "gunther_")  # gunther_packet: a warp-packet stack
@@ -121,7 +122,7 @@ class Data:
         self.multi_file = len(docs) > 1
         grove_traces = self.grove_traces()
         # Kernels may be traced on several builders' trees, and at several image sizes.
-        self.multi_tree = len({builder_of(r) for r in grove_traces}) > 1
+        self.multi_tree = len({builder_label(r) for r in grove_traces}) > 1
         self.multi_size = len({(r.get("width"), r.get("height"), r.get("samples")) for r in grove_traces}) > 1
 
     def grove_builds(self) -> list[dict]:
@@ -137,25 +138,19 @@ class Data:
         """The kernel, with the tree's builder and the image size where the inputs vary them."""
         label = r["kernel"]
         if self.multi_tree:
-            label += f" [{builder_of(r)}]"
+            label += f" [{builder_label(r)}]"
         if self.multi_size:
             label += f" {r.get('width')}x{r.get('height')}x{r.get('samples')}"
         return label
 
 
-def builder_of(r: dict) -> str:
-    """The builder, with PLOC's or H-PLOC's radius where it is not the default (16)."""
-    radius = r.get("ploc_radius", 16)
-    return r.get("builder") if radius == 16 else f"{r.get('builder')} r{radius}"
-
-
 def trace_key(r: dict) -> tuple:
-    return (r["_device"], r["scene"], r["ray_type"], r["mode"], r["kernel"], builder_of(r), r.get("width"),
+    return (r["_device"], r["scene"], r["ray_type"], r["mode"], r["kernel"], builder_label(r), r.get("width"),
             r.get("height"), r.get("samples"))
 
 
 def config_of(r: dict) -> tuple:
-    return (builder_of(r), r.get("variant", ""), r["key_bits"])
+    return (builder_label(r), r.get("variant", ""), r["key_bits"])
 
 
 def config_label(cfg: tuple) -> str:
@@ -647,7 +642,7 @@ def build_table(data: Data) -> str:
     rows = []
     for r in recs:
         cells = ([r["_device"]] if data.multi_device else []) + ([Path(r["_source"]).name] if data.multi_file else [])
-        cells += [r["scene"], f"{r['triangles']:,}", builder_of(r), r.get("variant", ""), r["key_bits"],
+        cells += [r["scene"], f"{r['triangles']:,}", builder_label(r), r.get("variant", ""), r["key_bits"],
                   r["block_count"] or "default", r.get("part", "")]
         row = "".join(td(c) for c in cells)
         row += td(ci_cell(r["total_ms"]), "num") + td(r["total_ms"]["n"], "num")
