@@ -154,6 +154,25 @@ if(GROVE_TESTS)
   add_subdirectory(tests)
 endif()
 
+# libFuzzer harnesses for the byte parsers (tests/fuzz/README.md): clang only, off by default.
+option(GROVE_FUZZ "Build the parser fuzzers grove_fuzz_ply and grove_fuzz_inst (clang)" OFF)
+if(GROVE_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "GROVE_FUZZ needs clang (libFuzzer): CXX=clang++")
+  endif()
+  foreach(p ply inst)
+    add_executable(grove_fuzz_${p} tests/fuzz/fuzz_parsers.cpp
+      src/io/ply.cpp src/io/inst.cpp src/io/obj.cpp src/io/file.cpp)
+    string(TOUPPER ${p} P)
+    target_compile_definitions(grove_fuzz_${p} PRIVATE GROVE_FUZZ_${P}=1)
+    target_compile_options(grove_fuzz_${p} PRIVATE -g -O1 -fsanitize=fuzzer,address,undefined
+      -fno-sanitize-recover=undefined)
+    target_link_options(grove_fuzz_${p} PRIVATE -fsanitize=fuzzer,address,undefined)
+    target_link_libraries(grove_fuzz_${p} PRIVATE grove_core TBB::tbb Threads::Threads
+      tinyobjloader::tinyobjloader LibLZMA::LibLZMA)
+  endforeach()
+endif()
+
 # The Python package grove (python/): pip install . turns the module on through pyproject.toml;
 # a normal build takes -DGROVE_PYTHON_MODULE=ON (make test does, against .venv).
 option(GROVE_PYTHON_MODULE "Build the Python module grove._grove (needs nanobind)" OFF)
