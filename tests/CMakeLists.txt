@@ -42,7 +42,8 @@ endif()
 add_test(NAME study_quick COMMAND ${CMAKE_COMMAND} -DGROVE=$<TARGET_FILE:grove_cli> -DPYTHON=${GROVE_PYTHON}
   -DSOURCE=${PROJECT_SOURCE_DIR} -DWORK=${CMAKE_CURRENT_BINARY_DIR}/study
   -P ${CMAKE_CURRENT_SOURCE_DIR}/study_quick.cmake)
-set_tests_properties(study_quick PROPERTIES TIMEOUT 180)
+# Alone on the machine: its one-minute promise is for a 2-core CPU, not one shared with ctest -j.
+set_tests_properties(study_quick PROPERTIES TIMEOUT 180 RUN_SERIAL TRUE)
 
 # The Python tests: statistics, the results checker (and every committed results file), the
 # report, and the study CLI's errors.
