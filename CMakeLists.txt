@@ -155,12 +155,12 @@ if(GROVE_TESTS)
 endif()
 
 # libFuzzer harnesses for the byte parsers (tests/fuzz/README.md): clang only, off by default.
-option(GROVE_FUZZ "Build the parser fuzzers grove_fuzz_ply and grove_fuzz_inst (clang)" OFF)
+option(GROVE_FUZZ "Build the parser fuzzers grove_fuzz_ply, _inst and _obj (clang)" OFF)
 if(GROVE_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
     message(FATAL_ERROR "GROVE_FUZZ needs clang (libFuzzer): CXX=clang++")
   endif()
-  foreach(p ply inst)
+  foreach(p ply inst obj)
     add_executable(grove_fuzz_${p} tests/fuzz/fuzz_parsers.cpp
       src/io/ply.cpp src/io/inst.cpp src/io/obj.cpp src/io/file.cpp)
     string(TOUPPER ${p} P)

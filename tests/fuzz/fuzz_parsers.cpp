@@ -1,8 +1,12 @@
-// libFuzzer harness for the mesh parsers that take bytes (parse_ply, parse_inst): any input must
-// give a mesh or a grove::Error, never a crash, a sanitizer report or a hang. Built by
-// -DGROVE_FUZZ=ON with clang (targets grove_fuzz_ply, grove_fuzz_inst); see tests/fuzz/README.md.
+// libFuzzer harness for the mesh parsers (parse_ply, parse_inst; parse_obj through a file, as it
+// reads one): any input must give a mesh or a grove::Error, never a crash, a sanitizer report or
+// a hang. Built by -DGROVE_FUZZ=ON with clang (grove_fuzz_ply, _inst, _obj); see
+// tests/fuzz/README.md.
 #include <cstddef>
 #include <cstdint>
+#include <fstream>
+#include <string>
+#include <unistd.h>
 #include <vector>
 
 #include "grove/error.hpp"
@@ -13,6 +17,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     try {
 #if defined(GROVE_FUZZ_INST)
         const grove::Mesh m = grove::parse_inst(bytes, "fuzz.inst");
+#elif defined(GROVE_FUZZ_OBJ)
+        // tinyobjloader reads files only; one per process (parallel -jobs stay apart).
+        static const std::string path = "/tmp/grove-fuzz-" + std::to_string(getpid()) + ".obj";
+        std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(data), static_cast<long>(size));
+        const grove::Mesh m = grove::parse_obj(path);
 #else
         const grove::Mesh m = grove::parse_ply(bytes, "fuzz.ply");
 #endif

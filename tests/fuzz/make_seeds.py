@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Seed corpora for the parser fuzzers: python3 tests/fuzz/make_seeds.py DIR
 writes DIR/ply/ (ASCII, binary little and big endian PLY with mixed property types and a quad)
-and DIR/inst/ (a TRII file: one mesh, two placements)."""
+DIR/inst/ (a TRII file: one mesh, two placements) and DIR/obj/ (two shapes, a quad, negative
+and v/vt/vn indices)."""
 import os
 import struct
 import sys
@@ -9,6 +10,7 @@ import sys
 out = sys.argv[1] if len(sys.argv) > 1 else "fuzz-seeds"
 os.makedirs(f"{out}/ply", exist_ok=True)
 os.makedirs(f"{out}/inst", exist_ok=True)
+os.makedirs(f"{out}/obj", exist_ok=True)
 quad = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (1, 1, 0)]
 
 with open(f"{out}/ply/ascii.ply", "w") as f:
@@ -31,3 +33,7 @@ for t in (0.0, 5.0):
     inst += struct.pack("<I12f", 0, 1, 0, 0, t, 0, 1, 0, 0, 0, 0, -1, 0)  # the second one mirrored
 with open(f"{out}/inst/seed.inst", "wb") as f:
     f.write(inst)
+
+with open(f"{out}/obj/seed.obj", "w") as f:
+    f.write("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvn 0 0 1\nvt 0 0\no a\nf 1 2 3\n"
+            "f 1/1/1 2/1/1 4/1/1 3/1/1\ng b\nf -1 -2 -3\n")
