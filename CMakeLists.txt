@@ -154,7 +154,7 @@ if(GROVE_TESTS)
   add_subdirectory(tests)
 endif()
 
-# libFuzzer harnesses for the byte parsers (tests/fuzz/README.md): clang only, off by default.
+# libFuzzer harnesses for the mesh parsers (tests/fuzz/README.md): clang only, off by default.
 option(GROVE_FUZZ "Build the parser fuzzers grove_fuzz_ply, _inst and _obj (clang)" OFF)
 if(GROVE_FUZZ)
   if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
