@@ -270,51 +270,50 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
         if (!opt.json_path.empty()) write_json_file(opt.json_path, out);
     };
 
+    const std::vector<BuildConfig> builds = opt.trace_only ? std::vector<BuildConfig>{} : build_configs(opt, gpu);
     for (const std::string& spec : opt.scenes) {
         progress("loading " + spec);
         const Scene s = load_scene(spec);
         const int64_t tris = s.mesh.triangle_count();
-        // Builds: every configuration of build_configs.
-        if (!opt.trace_only)
-            for (const BuildConfig& cfg : build_configs(opt, gpu)) {
-                const std::string b = to_string(cfg.builder), v = to_string(cfg.variant);
-                const bool clustering = is_clustering_builder(cfg.builder);
-                progress(fmt::format("{}: build {} {} {}-bit blocks={}{} ({}+{} runs)", s.name, b, v, cfg.morton_bits,
-                                     cfg.block_count, clustering ? fmt::format(" radius={}", cfg.ploc_radius) : "",
-                                     opt.warmup, opt.repeat));
-                std::vector<std::vector<double>> stage_samples;
-                std::vector<std::string> stage_names;
-                std::vector<double> totals;
-                BvhStats bs;
-                for (int r = 0; r < opt.warmup + opt.repeat; ++r) {
-                    const BuildResult br = be->build(s, cfg);
-                    if (r < opt.warmup) continue;
-                    if (stage_names.empty())
-                        for (const auto& st : br.stages_ms) stage_names.push_back(st.first);
-                    stage_samples.resize(stage_names.size());
-                    for (size_t k = 0; k < br.stages_ms.size(); ++k) stage_samples[k].push_back(br.stages_ms[k].second);
-                    totals.push_back(br.total_ms);
-                    bs = br.bvh;
-                }
-                nlohmann::ordered_json stages = nlohmann::ordered_json::object();
-                for (size_t k = 0; k < stage_names.size(); ++k)
-                    stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
-                const Summary tot = summarize(totals);
-                out["build"].push_back({{"scene", s.name},
-                                        {"triangles", tris},
-                                        {"builder", b},
-                                        {"variant", cfg.builder == Builder::lbvh ? v : ""},
-                                        {"key_bits", cfg.morton_bits},
-                                        {"block_count", cfg.block_count},
-                                        {"leaf_size", opt.leaf_size},
-                                        {"stages_ms", stages},
-                                        {"total_ms", to_json(tot)},
-                                        {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
-                                        {"sah_cost", bs.sah_cost},
-                                        {"depth", bs.depth}});
-                if (clustering) out["build"].back()["ploc_radius"] = cfg.ploc_radius;
-                record_done();
+        for (const BuildConfig& cfg : builds) {
+            const std::string b = to_string(cfg.builder), v = to_string(cfg.variant);
+            const bool clustering = is_clustering_builder(cfg.builder);
+            progress(fmt::format("{}: build {} {} {}-bit blocks={}{} ({}+{} runs)", s.name, b, v, cfg.morton_bits,
+                                 cfg.block_count, clustering ? fmt::format(" radius={}", cfg.ploc_radius) : "",
+                                 opt.warmup, opt.repeat));
+            std::vector<std::vector<double>> stage_samples;
+            std::vector<std::string> stage_names;
+            std::vector<double> totals;
+            BvhStats bs;
+            for (int r = 0; r < opt.warmup + opt.repeat; ++r) {
+                const BuildResult br = be->build(s, cfg);
+                if (r < opt.warmup) continue;
+                if (stage_names.empty())
+                    for (const auto& st : br.stages_ms) stage_names.push_back(st.first);
+                stage_samples.resize(stage_names.size());
+                for (size_t k = 0; k < br.stages_ms.size(); ++k) stage_samples[k].push_back(br.stages_ms[k].second);
+                totals.push_back(br.total_ms);
+                bs = br.bvh;
             }
+            nlohmann::ordered_json stages = nlohmann::ordered_json::object();
+            for (size_t k = 0; k < stage_names.size(); ++k)
+                stages[stage_names[k]] = to_json(summarize(stage_samples[k]));
+            const Summary tot = summarize(totals);
+            out["build"].push_back({{"scene", s.name},
+                                    {"triangles", tris},
+                                    {"builder", b},
+                                    {"variant", cfg.builder == Builder::lbvh ? v : ""},
+                                    {"key_bits", cfg.morton_bits},
+                                    {"block_count", cfg.block_count},
+                                    {"leaf_size", opt.leaf_size},
+                                    {"stages_ms", stages},
+                                    {"total_ms", to_json(tot)},
+                                    {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
+                                    {"sah_cost", bs.sah_cost},
+                                    {"depth", bs.depth}});
+            if (clustering) out["build"].back()["ploc_radius"] = cfg.ploc_radius;
+            record_done();
+        }
         if (opt.build_only) continue;
 
         // Traversal on each builder's tree (SAH trees come from the CPU); all views summed.

@@ -13,17 +13,19 @@
 #include "grove/io.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-    const std::vector<uint8_t> bytes(data, data + size);
     try {
-#if defined(GROVE_FUZZ_INST)
-        const grove::Mesh m = grove::parse_inst(bytes, "fuzz.inst");
-#elif defined(GROVE_FUZZ_OBJ)
+#if defined(GROVE_FUZZ_OBJ)
         // tinyobjloader reads files only; one per process (parallel -jobs stay apart).
         static const std::string path = "/tmp/grove-fuzz-" + std::to_string(getpid()) + ".obj";
         std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(data), static_cast<long>(size));
         const grove::Mesh m = grove::parse_obj(path);
 #else
+        const std::vector<uint8_t> bytes(data, data + size);
+#if defined(GROVE_FUZZ_INST)
+        const grove::Mesh m = grove::parse_inst(bytes, "fuzz.inst");
+#else
         const grove::Mesh m = grove::parse_ply(bytes, "fuzz.ply");
+#endif
 #endif
         // What a parsed mesh promises: indices in range.
         for (uint32_t i : m.indices)
