@@ -22,8 +22,15 @@ GROVE_HD float half_area_rn(const Aabb& m) {
     const float c = add_rn(add_rn(mul_rn(dx, dy), mul_rn(dy, dz)), mul_rn(dz, dx));
     return c == c ? c : INFINITY;
 }
-// Surface-area distance of two clusters.
-GROVE_HD float ploc_cost(const Aabb& a, const Aabb& b) { return half_area_rn(merge(a, b)); }
+// Surface-area distance of two clusters: the area of merge(a, b), with plain min/max (minss/maxss
+// on the host, where merge's signed-zero rule compiles to branches that the scan's random
+// compares mispredict). They differ from merge only in the sign of a zero bound, which changes
+// no extent's value, so costs compare exactly as before (-0 == +0) and the trees are the same.
+GROVE_HD float ploc_cost(const Aabb& a, const Aabb& b) {
+    const Aabb m{{min_f(a.lo.x, b.lo.x), min_f(a.lo.y, b.lo.y), min_f(a.lo.z, b.lo.z)},
+                 {max_f(a.hi.x, b.hi.x), max_f(a.hi.y, b.hi.y), max_f(a.hi.z, b.hi.z)}};
+    return half_area_rn(m);
+}
 
 // Ties in cost (identical boxes, flat scenes) are broken by a hash of the pair, not by index:
 // an index order would chain every cluster to one end of a run of equal boxes, so only one pair
