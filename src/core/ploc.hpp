@@ -50,6 +50,14 @@ GROVE_HD bool ploc_better(float c, uint32_t h, int j, float best_c, uint32_t bes
     return best_j < 0 || c < best_c || (c == best_c && (h < best_h || (h == best_h && j < best_j)));
 }
 
+// ploc_better's (cost, hash) as one integer, for scans in ascending j (where the first least key
+// wins, as j breaks the last ties): a cost is never negative or NaN, and -0 becomes +0, so its
+// bits order as its value. One compare and two moves, where ploc_better's short circuits
+// compile to branches that the scans mispredict.
+GROVE_HD uint64_t ploc_key(float cost, uint32_t h) {
+    return static_cast<uint64_t>(float_bits(add_rn(cost, 0.0f))) << 32 | h;
+}
+
 // Cluster i's nearest neighbour among clusters [i - radius, i + radius] of the c in order: the
 // least (cost, pair hash, lo, hi) of its pairs. The least pair of all is mutual, so every round
 // merges at least once. forced: pair 2k with 2k + 1 instead (the fallback for rounds that merge
@@ -63,17 +71,13 @@ GROVE_HD void ploc_nn_step(const BoxSlot* cl, int c, int radius, bool forced, in
     const int lo = i - radius < 0 ? 0 : i - radius;
     const int hi = i + radius > c - 1 ? c - 1 : i + radius;
     int best = -1;
-    float best_c = 0.0f;
-    uint32_t best_h = 0;
+    uint64_t best_key = ~uint64_t{0};  // above every key: a cost's bits are at most +inf's
     for (int j = lo; j <= hi; ++j) {
         if (j == i) continue;
-        const float cost = ploc_cost(b, cl[j].box);
         const uint32_t h = ploc_pair_hash(static_cast<uint32_t>(j < i ? j : i), static_cast<uint32_t>(j < i ? i : j));
-        if (ploc_better(cost, h, j, best_c, best_h, best)) {
-            best = j;
-            best_c = cost;
-            best_h = h;
-        }
+        const uint64_t key = ploc_key(ploc_cost(b, cl[j].box), h);
+        best = key < best_key ? j : best;
+        best_key = key < best_key ? key : best_key;
     }
     nn[i] = best;
 }
@@ -157,14 +161,14 @@ GROVE_HD int hploc_merge_local(BoxSlot* c, int m, int target, int radius, BoxSlo
     while (m > target) {
         for (int i = 0; i < m; ++i) {
             int best = -1;
-            float best_c = 0.0f;
-            uint32_t best_h = 0;
+            uint64_t best_key = ~uint64_t{0};
             for (int j = i - radius < 0 ? 0 : i - radius; j <= i + radius && j < m; ++j) {
                 if (j == i) continue;
-                const float cost = ploc_cost(c[i].box, c[j].box);
                 const uint32_t h =
                     ploc_pair_hash(static_cast<uint32_t>(j < i ? j : i), static_cast<uint32_t>(j < i ? i : j));
-                if (ploc_better(cost, h, j, best_c, best_h, best)) best = j, best_c = cost, best_h = h;
+                const uint64_t key = ploc_key(ploc_cost(c[i].box, c[j].box), h);
+                best = key < best_key ? j : best;
+                best_key = key < best_key ? key : best_key;
             }
             nn[i] = best;
         }
