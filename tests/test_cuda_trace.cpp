@@ -189,10 +189,11 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
 
 // Trees deeper than the stack kernels take (caterpillars): the stackless kernels trace them,
 // stackless_afra* with a one- or two-word bitstack and a refusal past 130 levels,
-// stackless_binder* up to 65 levels (64-bit path keys) and a refusal past.
+// stackless_binder* up to 65 levels (64-bit path keys; stackless_binder_aila 64, its keys hold
+// the edge into a leaf too) and a refusal past.
 TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
     REQUIRE_GPU();
-    for (int levels : {65, 66, 67, 130, 131, -65, -66, -67, -130}) {  // negative: a comb (flags in both words)
+    for (int levels : {64, 65, 66, 67, 130, 131, -64, -65, -66, -67, -130}) {  // negative: a comb (flags in both words)
         const bool comb = levels < 0;
         levels = std::abs(levels);
         const Mesh m = generate_soup(comb ? 2 * (levels - 1) : levels, 40 + levels);
@@ -208,13 +209,15 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
         upload(dr, rays);
         dh.reserve(sizeof(Hit) * rays.size());
         if (levels <= 65) cuda::attach_backtrack_keys(d);  // 64-bit path keys
-        for (const char* k : {"stackless_np", "stackless_df", "stackless_afra", "stackless_afra_df",
-                              "stackless_afra_ww", "stackless_afra_ww_df", "stackless_binder_ww",
-                              "stackless_binder_ww_df", "stackless_binder_sp_df", "stackless_binder_packet"}) {
+        for (const char* k :
+             {"stackless_np", "stackless_df", "stackless_afra", "stackless_afra_df", "stackless_afra_ww",
+              "stackless_afra_ww_df", "stackless_binder_ww", "stackless_binder_ww_df", "stackless_binder_sp_df",
+              "stackless_binder_packet", "stackless_binder_aila", "stackless_binder_aila_df"}) {
             SCOPED_TRACE(std::string(k) + (comb ? ", comb" : ", caterpillar") + " of depth " + std::to_string(levels));
             const bool afra = std::string(k).rfind("stackless_afra", 0) == 0;
             const bool binder = std::string(k).rfind("stackless_binder", 0) == 0;
-            if (binder && levels > 65) {
+            const int binder_levels = std::string(k).rfind("stackless_binder_aila", 0) == 0 ? 64 : 65;
+            if (binder && levels > binder_levels) {
                 EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, false, k), Error);
                 continue;
             }

@@ -769,10 +769,11 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
         const int64_t nr = static_cast<int64_t>(rays.size());
         trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
         for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder,
-                            CpuKernel::stackless_binder_packet}) {
+                            CpuKernel::stackless_binder_packet, CpuKernel::stackless_binder_aila}) {
             if ((k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet) &&
                 afra_edges_needed(levels) > binder_max_edges)
                 continue;
+            if (k == CpuKernel::stackless_binder_aila && binder_aila_edges_needed(levels) > binder_max_edges) continue;
             SCOPED_TRACE(std::string(to_string(k)) + ", " + shape + " of depth " + std::to_string(levels));
             trace_cpu(b.view(), rays.data(), got.data(), nr, false, k);
             EXPECT_TRUE(test::same_closest(m, rays, ref, got));
@@ -780,12 +781,12 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
             EXPECT_TRUE(test::same_occlusion(ref, any));
         }
     };
-    for (int n : {40, 65, 66, 67, 100, 130}) {
+    for (int n : {40, 64, 65, 66, 67, 100, 130}) {
         const Mesh m = generate_soup(n, 7 + n);
         check(m, test::caterpillar_bvh(m), n, 800, "caterpillar");
     }
     // Combs: both children inner at every level, so flags fill both words of the bitstack.
-    for (int levels : {40, 65, 66, 67, 129, 130}) {
+    for (int levels : {40, 64, 65, 66, 67, 129, 130}) {
         const Mesh m = generate_soup(2 * (levels - 1), 70 + levels);
         check(m, test::comb_bvh(m), levels, 1500, "comb");
     }
@@ -802,12 +803,19 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
         const HostBvh b66 = test::caterpillar_bvh(m66);
         EXPECT_THROW(build_backtrack_keys(b66.view()), Error);
         EXPECT_THROW(trace_cpu(b66.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless_binder), Error);
+        // stackless_binder_aila's keys take the edge into a leaf too: 64 levels at most
+        const Mesh m65 = generate_soup(65, 5);
+        const HostBvh b65 = test::caterpillar_bvh(m65);
+        EXPECT_EQ(binder_aila_edges_needed(64), binder_max_edges);
+        EXPECT_THROW(trace_cpu(b65.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless_binder_aila),
+                     Error);
     }
     EXPECT_NO_THROW(trace_cpu(b.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless));
     // A hand-made view that leaves the depth unset would size the stacks for nothing.
     BvhView unset = b.view();
     unset.depth = 0;
-    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder})
+    for (CpuKernel k : {CpuKernel::stack, CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder,
+                        CpuKernel::stackless_binder_aila})
         EXPECT_THROW(trace_cpu(unset, rays.data(), hits.data(), 10, false, k), Error);
 }
 
@@ -873,6 +881,14 @@ void check_binder_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>&
     }
     EXPECT_TRUE(test::same_closest(m, rays, ref, got));
     EXPECT_TRUE(test::same_occlusion(ref, any));
+    // The Aila-step form (leaves as path nodes; a table-found child through its parent's key).
+    if (binder_aila_edges_needed(b.depth) > binder_max_edges) return;
+    for (size_t i = 0; i < rays.size(); ++i) {
+        got[i] = trace_stackless_binder_aila<false, Cached>(keys.view(), b.nodes.data(), ln, lt, rays[i]);
+        any[i] = trace_stackless_binder_aila<true, Cached>(keys.view(), b.nodes.data(), ln, lt, rays[i]);
+    }
+    EXPECT_TRUE(test::same_closest(m, rays, ref, got)) << "stackless_binder_aila";
+    EXPECT_TRUE(test::same_occlusion(ref, any)) << "stackless_binder_aila";
 }
 
 // The bitstack's two words behave as one 128-bit integer.
@@ -956,6 +972,7 @@ TEST(Traverse, StacklessBinderCacheSizesAgree) {
     for_cache_trees(60, [](const Mesh& m, const HostBvh& b, const std::vector<Ray>& rays, const std::vector<Hit>& ref) {
         check_binder_cache<0>(m, b, rays, ref);
         check_binder_cache<1>(m, b, rays, ref);
+        check_binder_cache<3>(m, b, rays, ref);  // stackless_binder_aila's size
         check_binder_cache<4>(m, b, rays, ref);
     });
 }

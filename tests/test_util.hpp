@@ -16,10 +16,16 @@
 namespace grove::test {
 
 // Every CPU traversal kernel (brute force aside), for the agreement tests.
-inline constexpr CpuKernel all_cpu_kernels[] = {
-    CpuKernel::stack,          CpuKernel::stackless,           CpuKernel::stack_bvh4,
-    CpuKernel::ylitie_cwbvh,   CpuKernel::ylitie_cwbvh_nearest, CpuKernel::stackless_afra,
-    CpuKernel::stackless_binder, CpuKernel::gunther_packet,    CpuKernel::stackless_binder_packet};
+inline constexpr CpuKernel all_cpu_kernels[] = {CpuKernel::stack,
+                                                CpuKernel::stackless,
+                                                CpuKernel::stack_bvh4,
+                                                CpuKernel::ylitie_cwbvh,
+                                                CpuKernel::ylitie_cwbvh_nearest,
+                                                CpuKernel::stackless_afra,
+                                                CpuKernel::stackless_binder,
+                                                CpuKernel::gunther_packet,
+                                                CpuKernel::stackless_binder_packet,
+                                                CpuKernel::stackless_binder_aila};
 
 inline std::optional<std::string> scenes_dir() { return find_standard_scenes(); }
 

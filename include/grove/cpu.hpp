@@ -32,15 +32,29 @@ void validate_bvh(const BvhView& bvh, const MeshView& mesh, bool spatial_splits 
 // no stack); trees of up to 130 levels.
 // stackless_binder: Binder & Keller's variant of it, backtracking through a table of path keys
 // (bvh.keys, else built per call) instead of the parent links; trees of up to 65 levels.
+// stackless_binder_aila: the same state in Aila & Laine's while-while step, leaves as nodes of
+// the path (the GPU kernel of that name); trees of up to 64 levels.
 // gunther_packet, stackless_binder_packet: packets of 32 consecutive rays walking the tree
 // together (src/core/packet.hpp, the GPU's warp kernels of those names run in a loop), with a
 // packet stack or stackless with Binder & Keller's keys.
-enum class CpuKernel { stack, stackless, stack_bvh4, ylitie_cwbvh, ylitie_cwbvh_nearest, brute_force, stackless_afra,
-                       stackless_binder, gunther_packet, stackless_binder_packet };
+enum class CpuKernel {
+    stack,
+    stackless,
+    stack_bvh4,
+    ylitie_cwbvh,
+    ylitie_cwbvh_nearest,
+    brute_force,
+    stackless_afra,
+    stackless_binder,
+    gunther_packet,
+    stackless_binder_packet,
+    stackless_binder_aila
+};
 const char* to_string(CpuKernel k);
 // The kernels that backtrack through Binder & Keller's key table (bvh.keys, else built per call).
 inline bool uses_backtrack_keys(CpuKernel k) {
-    return k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet;
+    return k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet ||
+           k == CpuKernel::stackless_binder_aila;
 }
 CpuKernel parse_cpu_kernel(const std::string& s);
 

@@ -97,7 +97,7 @@ struct FlagCache {
 #pragma unroll
 #endif
         for (int k = 0; k + 1 < size; ++k) flag[k] = flag[k + 1];
-        flag[size - 1].node = -1;
+        flag[size - 1].node = Flag{}.node;  // the flag type's empty mark
         return f;
     }
 };

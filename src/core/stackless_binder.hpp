@@ -223,6 +223,137 @@ GROVE_HD Hit trace_stackless_binder_ww(const BacktrackKeys& keys, const NodeLoad
     return hit;
 }
 
+// ---- The same state in Aila & Laine's while-while step (stackless_binder_aila) ----
+// binder_visit hands back up to two leaves a visit and enters inner nodes only: on sm_90 that is
+// about 110 SASS instructions per visit, against the Aila step's 61, and the H100 traced
+// stackless_binder_ww at 0.56-0.70 of aila_while_while in the same shape (2026-12-23). Here a
+// leaf is a node of the path like an inner one, as in Aila's loop (inner steps until the node
+// is a leaf, then leaves until it is inner): a step pushes one bit and one key slot and flags
+// the farther hit child, leaf or inner. A backtrack past the flag cache finds the pending child
+// through its parent's key: one table probe and one child-link load. The edge into a leaf
+// takes a key slot too, so trees of up to 64 levels.
+
+constexpr int32_t binder_done = 0x7fffffff;  // no node: the ray is done (neither inner nor a leaf)
+
+GROVE_HD bool binder_is_inner(int32_t ref) { return static_cast<uint32_t>(ref) < static_cast<uint32_t>(binder_done); }
+// Edges on a path of a tree of `depth` levels (root 1, leaves counted), leaf edges included.
+GROVE_HD int binder_aila_edges_needed(int depth) { return depth > 1 ? depth - 1 : 0; }
+inline void check_binder_aila_depth(int32_t depth, const char* who) {
+    if (binder_aila_edges_needed(depth) > binder_max_edges)
+        throw Error("BVH depth " + std::to_string(depth) + " exceeds " + who + "'s limit of " +
+                    std::to_string(binder_max_edges + 1) + " (64-bit path keys); use stackless_afra");
+}
+
+GROVE_HD int32_t load_child_link(const BvhNode* nodes, int32_t i, int slot) {
+#if GROVE_ON_DEVICE
+    const int2 c = __ldg(reinterpret_cast<const int2*>(&nodes[i].child[0]));
+    return slot ? c.y : c.x;
+#else
+    return nodes[i].child[slot];
+#endif
+}
+
+// A pending child reference (inner or leaf). The root is never a child, so 0 marks an empty
+// entry (-1 could be read as a leaf reference).
+struct BinderRefFlag {
+    int32_t node = 0;
+    float t = 0.0f;
+};
+template <int Cached>
+struct BinderRefCursor : FlagCache<BinderRefFlag, Cached> {
+    BitStack64 bits;
+    uint64_t key = 1;
+    int32_t node = 0;  // the current reference: inner, leaf or binder_done
+};
+
+// One inner step: test c.node's children against [tmin, hit_t]; go on to the nearer hit child
+// (ties: child 0, as trace_stack), flagging the farther one when both are hit. False: neither
+// is hit (backtrack next).
+template <int Cached, class NodeLoader>
+GROVE_HD bool binder_aila_step(BinderRefCursor<Cached>& c, const NodeLoader& load_node, const RayBoxPre& bpre,
+                               float tmin, float hit_t) {
+    const BvhNode n = load_node(c.node);
+    float t0, t1;
+#if GROVE_ON_DEVICE
+    // The two hits as predicates, not a mask (as trace_aila.cu's branchless step).
+    const bool h0 = ray_box(bpre, n.c0_lo_x, n.c0_hi_x, n.c0_lo_y, n.c0_hi_y, n.c0_lo_z, n.c0_hi_z, tmin, hit_t, t0);
+    const bool h1 = ray_box(bpre, n.c1_lo_x, n.c1_hi_x, n.c1_lo_y, n.c1_hi_y, n.c1_lo_z, n.c1_hi_z, tmin, hit_t, t1);
+#else
+    const int mask = test_children(n, bpre, tmin, hit_t, t0, t1);
+    const bool h0 = (mask & 1) != 0, h1 = (mask & 2) != 0;
+#endif
+    const bool near1 = h1 && (!h0 || t1 < t0);
+    const bool both = h0 && h1;
+    if (both) c.put({near1 ? n.child[0] : n.child[1], near1 ? t0 : t1});
+    const bool any = h0 || h1;
+    if (any) {
+        c.bits.push(both);
+        c.key = 2 * c.key + (near1 ? 1u : 0u);
+        c.node = near1 ? n.child[1] : n.child[0];
+    }
+    return any;
+}
+
+// On to the newest pending child that the hit so far does not cull (cached flags carry their
+// entry distance; one found through the table is taken untested); binder_done when none is
+// left, or when the table lacks a key (a wrong table must not hang a kernel). `loads` counts
+// the table slots read (the warp model's; null in the kernels).
+template <bool AnyHit, int Cached>
+GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, const BvhNode* nodes,
+                                    float hit_t, int* loads = nullptr) {
+    for (;;) {
+        if (c.bits.empty()) {
+            c.node = binder_done;
+            return;
+        }
+        const bool cached = Cached > 0 && c.flag[0].node != 0;  // the newest flag is the lowest set bit
+        c.key = (c.key >> c.bits.drop_done()) ^ 1u;
+        c.bits.take_pending();
+        if (cached) {
+            const BinderRefFlag f = c.take();
+            if (!AnyHit && f.t > hit_t) continue;
+            c.node = f.node;
+            return;
+        }
+        const int32_t parent = binder_find(keys, c.key >> 1, loads);
+        c.node = parent >= 0 ? load_child_link(nodes, parent, static_cast<int>(c.key & 1u)) : binder_done;
+        return;
+    }
+}
+
+// One pass: inner steps until the node is a leaf (or done), then leaves until it is inner (or
+// done). The ray is done when c.node is binder_done.
+template <bool AnyHit, int Cached, class NodeLoader, class TriLoader>
+GROVE_HD void binder_aila_pass(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, const BvhNode* nodes,
+                               const NodeLoader& load_node, const TriLoader& load_tri, const Ray& ray,
+                               const RayBoxPre& bpre, const RayTriPre& tpre, Hit& hit) {
+    while (binder_is_inner(c.node))
+        if (!binder_aila_step(c, load_node, bpre, ray.tmin, hit.t))
+            binder_aila_backtrack<AnyHit>(c, keys, nodes, hit.t);
+    while (c.node < 0) {
+        if (intersect_leaf<AnyHit>(c.node, load_tri, ray, tpre, hit) && AnyHit) {
+            c.node = binder_done;
+            return;
+        }
+        binder_aila_backtrack<AnyHit>(c, keys, nodes, hit.t);
+    }
+}
+
+// 3 flags: with 4, ptxas (sm_90) keeps two of the ray's reciprocals in local memory, reloaded
+// every step; with 3 the kernel takes 64 registers and no spills.
+constexpr int binder_aila_cached = 3;
+
+template <bool AnyHit, int Cached = binder_aila_cached, class NodeLoader, class TriLoader>
+GROVE_HD Hit trace_stackless_binder_aila(const BacktrackKeys& keys, const BvhNode* nodes, const NodeLoader& load_node,
+                                         const TriLoader& load_tri, Ray ray) {
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    Hit hit = miss_hit(ray);
+    BinderRefCursor<Cached> c;
+    while (c.node != binder_done) binder_aila_pass<AnyHit>(c, keys, nodes, load_node, load_tri, ray, bpre, tpre, hit);
+    return hit;
+}
+
 // Speculative while-while rounds (the GPU's stackless_binder_sp_df, after Aila & Laine's
 // speculative traversal), one lane's parts; the warp's votes and refills are the kernel's (the
 // host test replays them over emulated warps). A lane whose visit hands back leaves postpones

@@ -24,8 +24,9 @@ Device default_device() { return cuda_available() ? Device::cuda : Device::cpu; 
 
 std::vector<std::string> kernel_names(Device d) {
     if (d == Device::cuda) return cuda_kernel_names();
-    return {"stack", "stackless_hapala", "stackless_afra", "stackless_binder", "stack_bvh4", "ylitie_cwbvh",
-            "ylitie_cwbvh_nearest", "gunther_packet", "stackless_binder_packet"};
+    return {
+        "stack",        "stackless_hapala",     "stackless_afra", "stackless_binder",        "stack_bvh4",
+        "ylitie_cwbvh", "ylitie_cwbvh_nearest", "gunther_packet", "stackless_binder_packet", "stackless_binder_aila"};
 }
 
 namespace {

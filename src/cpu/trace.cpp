@@ -25,6 +25,8 @@ const char* to_string(CpuKernel k) {
         case CpuKernel::stackless_binder: return "stackless_binder";
         case CpuKernel::gunther_packet: return "gunther_packet";
         case CpuKernel::stackless_binder_packet: return "stackless_binder_packet";
+        case CpuKernel::stackless_binder_aila:
+            return "stackless_binder_aila";
         default: return "stack";
     }
 }
@@ -38,10 +40,11 @@ CpuKernel parse_cpu_kernel(const std::string& s) {
     if (s == "stackless_binder") return CpuKernel::stackless_binder;
     if (s == "gunther_packet") return CpuKernel::gunther_packet;
     if (s == "stackless_binder_packet") return CpuKernel::stackless_binder_packet;
+    if (s == "stackless_binder_aila") return CpuKernel::stackless_binder_aila;
     if (s == "brute" || s == "brute_force") return CpuKernel::brute_force;
     throw Error("unknown CPU kernel '" + s +
                 "' (expected stack, stackless_hapala, stackless_afra, stackless_binder, stack_bvh4, ylitie_cwbvh, "
-                "ylitie_cwbvh_nearest, gunther_packet, stackless_binder_packet or brute_force)");
+                "ylitie_cwbvh_nearest, gunther_packet, stackless_binder_packet, stackless_binder_aila or brute_force)");
 }
 
 void validate_rays(const Ray* rays, int64_t n) {
@@ -74,6 +77,7 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
     const DirectNodeLoader ln{bvh.nodes};
     const DirectTriLoader lt{bvh.tris};
     HostBacktrackKeys own_keys;  // the Binder kernels: the attached table, else one built here
+    if (kernel == CpuKernel::stackless_binder_aila) check_binder_aila_depth(bvh.depth, "stackless_binder_aila");
     if (uses_backtrack_keys(kernel) && !bvh.keys.slots) own_keys = build_backtrack_keys(bvh);
     const BacktrackKeys keys = bvh.keys.slots ? bvh.keys : own_keys.view();
     if (kernel == CpuKernel::stackless_afra) {
@@ -106,6 +110,16 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
                     trace_host_packet<false>(k, ln, lt, rays + first, hits + first, count);
             },
             8);
+        return;
+    }
+    if (kernel == CpuKernel::stackless_binder_aila) {
+        cpu::for_each_index(
+            n,
+            [&](int64_t i) {
+                hits[i] = any_hit ? trace_stackless_binder_aila<true>(keys, bvh.nodes, ln, lt, rays[i])
+                                  : trace_stackless_binder_aila<false>(keys, bvh.nodes, ln, lt, rays[i]);
+            },
+            256);
         return;
     }
     if (kernel == CpuKernel::stackless_binder) {

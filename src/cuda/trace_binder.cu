@@ -14,10 +14,15 @@
 //                           of leaves makes it wait. Then each lane tests what it postponed.
 //                           On the stack kernels speculation plus dynamic fetch is worth 1.2x
 //                           (AO) to 1.45x (diffuse) over the plain while-while shape.
+//   stackless_binder_aila   one thread per ray, leaves as nodes of the path in Aila & Laine's
+//                           step (trace_stackless_binder_aila): one bit, one key slot and at
+//                           most one flag per step, no leaf pairs handed back.
+//   stackless_binder_aila_df  the same with dynamic fetch between passes.
 //
 // Under ITS: every vote is over the full warp from warp-uniform control flow with an explicit
 // predicate ("holds a ray"), as in trace_afra.cu; no shared memory.
 #include <string>
+#include <type_traits>
 
 #include "grove/error.hpp"
 #include "src/core/stackless_binder.hpp"
@@ -40,6 +45,49 @@ __global__ void GROVE_TRACE_BOUNDS stackless_binder_kernel(KParams p) {
     const int stride = gridDim.x * blockDim.x;
     for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
         store_hit(p.hits, i, trace_stackless_binder_ww<AnyHit, kCached>(p.bvh.keys, ln, lt, load_ray(p.rays, i)));
+}
+
+// Binder's state in Aila & Laine's while-while step, leaves as path nodes (the core's
+// trace_stackless_binder_aila), one thread per ray.
+// Explicit bounds instead of GROVE_TRACE_BOUNDS: under ptxas's own choice (CUDA 13.0, sm_90)
+// the any-hit kernel and the closest-hit dynamic-fetch kernel settle at 64 registers and
+// reload two or three of the ray's reciprocals from local memory every step; these bounds
+// give 64 registers (closest hit) and 72 (the others), none spilled. GROVE_TRACE_MIN_BLOCKS (the
+// occupancy sweep) does not apply to these two.
+template <bool AnyHit>
+__global__ void __launch_bounds__(warp::max_block, AnyHit ? 7 : 8) stackless_binder_aila_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    const int stride = gridDim.x * blockDim.x;
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
+        store_hit(p.hits, i,
+                  trace_stackless_binder_aila<AnyHit, binder_aila_cached>(p.bvh.keys, p.bvh.nodes, ln, lt,
+                                                                          load_ray(p.rays, i)));
+}
+
+// The same with dynamic fetch (as aila_dynamic_fetch_ww): one while-while pass per lane per
+// round, then the warp votes on a refill at the loop head (warp-uniform).
+template <bool AnyHit>
+__global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    RayState r{};
+    BinderRefCursor<binder_aila_cached> c;
+    c.node = binder_done;
+    int ray_index = -1;      // the lane's ray, -1 = none
+    bool exhausted = false;  // warp-uniform: the counter has passed n
+    for (;;) {
+        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
+            init_ray(r, load_ray(p.rays, ray_index));
+            c = BinderRefCursor<binder_aila_cached>{};
+        }
+        if (!__any_sync(kFull, ray_index >= 0)) break;
+        if (ray_index >= 0) binder_aila_pass<AnyHit>(c, p.bvh.keys, p.bvh.nodes, ln, lt, r.ray, r.bpre, r.tpre, r.hit);
+        if (ray_index >= 0 && c.node == binder_done) {
+            store_hit(p.hits, ray_index, r.hit);
+            ray_index = -1;
+        }
+    }
 }
 
 // Dynamic fetch: the empty lanes refill at the loop head (warp-uniform) once fewer than
@@ -94,9 +142,21 @@ struct Tag {
         DynamicFetch ? stackless_binder_df_kernel<A, Speculative> : stackless_binder_kernel<A>;
 };
 
+template <bool DynamicFetch>
+struct AilaTag {
+    static constexpr const char* name = DynamicFetch ? "stackless_binder_aila_df" : "stackless_binder_aila";
+    static constexpr bool persistent = DynamicFetch;
+    template <bool A>
+    static constexpr KernelFn kernel =
+        DynamicFetch ? stackless_binder_aila_df_kernel<A> : stackless_binder_aila_kernel<A>;
+};
+
 template <class T>
 TraceLaunch launch(const TraceArgs& a) {
-    check_binder_depth(a.bvh.depth, T::name);
+    if constexpr (std::is_same_v<T, AilaTag<false>> || std::is_same_v<T, AilaTag<true>>)
+        check_binder_aila_depth(a.bvh.depth, T::name);
+    else
+        check_binder_depth(a.bvh.depth, T::name);
     return warp::launch_chunked<T>(a, binary_params(a));
 }
 
@@ -106,6 +166,8 @@ void register_binder_kernels(KernelList& out) {
     out.push_back({Tag<false>::name, launch<Tag<false>>, false, false, false, true});
     out.push_back({Tag<true>::name, launch<Tag<true>>, false, false, false, true});
     out.push_back({Tag<true, true>::name, launch<Tag<true, true>>, false, false, false, true});
+    out.push_back({AilaTag<false>::name, launch<AilaTag<false>>, false, false, false, true});
+    out.push_back({AilaTag<true>::name, launch<AilaTag<true>>, false, false, false, true});
 }
 
 }  // namespace grove::cuda
