@@ -74,9 +74,10 @@ int main(int argc, char** argv) {
                 const int64_t n = static_cast<int64_t>(rays.size());
                 std::vector<Hit> ref(n), got(n);
                 trace_cpu(refb.view(), rays.data(), ref.data(), n, false, CpuKernel::stack);
-                std::vector<CpuKernel> kernels = {CpuKernel::stackless,    CpuKernel::stackless_afra,
-                                                  CpuKernel::stackless_binder, CpuKernel::stack_bvh4,
-                                                  CpuKernel::ylitie_cwbvh, CpuKernel::ylitie_cwbvh_nearest};
+                std::vector<CpuKernel> kernels = {CpuKernel::stackless,           CpuKernel::stackless_afra,
+                                                  CpuKernel::stackless_binder,    CpuKernel::stackless_binder_aila,
+                                                  CpuKernel::stack_bvh4,          CpuKernel::ylitie_cwbvh,
+                                                  CpuKernel::ylitie_cwbvh_nearest};
                 if (!ref_builder.empty()) kernels.insert(kernels.begin(), CpuKernel::stack);
                 for (CpuKernel k : kernels) {
                     for (bool any_hit : {false, true}) {
