@@ -212,7 +212,7 @@ GROVE_HD void trace_packet_binder(Warp& w, const BacktrackKeys& keys, const Node
         if (leaf1 < 0 && !packet_leaf<AnyHit>(w, leaf1, load_tri)) return;
         if (h.next >= 0) {
             bits.push(h.other >= 0);
-            key = 2 * key + static_cast<uint64_t>(h.next_slot);
+            key = shl1_or(key, static_cast<uint32_t>(h.next_slot));
             node = h.next;
             continue;
         }

@@ -16,6 +16,17 @@
 
 namespace grove {
 
+// (x << 1) | bit for bit 0 or 1. On the device as a funnel shift for the high word and one
+// shift-add for the low one; nvcc's 64-bit shift-or also masks the high word first.
+GROVE_HD uint64_t shl1_or(uint64_t x, uint32_t bit) {
+#if GROVE_ON_DEVICE
+    const uint32_t lo = static_cast<uint32_t>(x), hi = static_cast<uint32_t>(x >> 32);
+    return (static_cast<uint64_t>(__funnelshift_l(lo, hi, 1)) << 32) | (lo * 2u + bit);
+#else
+    return (x << 1) | bit;
+#endif
+}
+
 GROVE_HD int ctz64(uint64_t x) {  // x != 0
 #if GROVE_ON_DEVICE
     return __ffsll(static_cast<long long>(x)) - 1;
@@ -29,7 +40,7 @@ struct BitStack64 {
     static constexpr int capacity = 64;
     uint64_t w = 0;
     GROVE_HD bool empty() const { return w == 0; }
-    GROVE_HD void push(bool pending) { w = (w << 1) | (pending ? 1u : 0u); }
+    GROVE_HD void push(bool pending) { w = shl1_or(w, pending ? 1u : 0u); }
     // Drops the edges with nothing pending below the newest pending one; returns how many.
     GROVE_HD int drop_done() {
         const int k = ctz64(w);

@@ -166,7 +166,7 @@ GROVE_HD bool binder_visit(BinderCursor<Cached>& c, const NodeLoader& load_node,
     if (h.other >= 0) c.cache(h.other, h.other_t);  // only where mask == 3
     if (enter) {
         c.bits.push(h.other >= 0);
-        c.key = 2 * c.key + static_cast<uint64_t>(h.next_slot);
+        c.key = shl1_or(c.key, static_cast<uint32_t>(h.next_slot));
     }
     c.node = enter ? h.next : c.node;
     return enter;
@@ -288,7 +288,7 @@ GROVE_HD bool binder_aila_step(BinderRefCursor<Cached>& c, const NodeLoader& loa
     const bool any = h0 || h1;
     if (any) {
         c.bits.push(both);
-        c.key = 2 * c.key + (near1 ? 1u : 0u);
+        c.key = shl1_or(c.key, near1 ? 1u : 0u);
         c.node = near1 ? n.child[1] : n.child[0];
     }
     return any;
