@@ -156,6 +156,37 @@ Steps record_binder(const HostBvh& b, const BacktrackKeys& keys, const Ray& ray)
     }
 }
 
+// The same state in Aila & Laine's step (stackless_binder_aila): leaves are path nodes, so a
+// step that enters a leaf carries that leaf's triangles and the backtrack after it (and any
+// leaves that backtrack reaches); a table backtrack costs its probes and the child-link load.
+template <int Cached>
+Steps record_binder_aila(const HostBvh& b, const BacktrackKeys& keys, const Ray& ray) {
+    Steps out;
+    const RayBoxPre bpre = make_ray_box_pre(ray);
+    const RayTriPre tpre = make_ray_tri_pre(ray);
+    Hit hit = miss_hit(ray);
+    BinderRefCursor<Cached> c;
+    const DirectNodeLoader ln{b.nodes.data()};
+    const DirectTriLoader lt{b.tris.data()};
+    auto backtrack = [&](Step& st) {
+        int probes = 0;
+        binder_aila_backtrack<false>(c, keys, b.nodes.data(), hit.t, &probes);
+        st.back = true;
+        st.back_loads += probes ? probes + 1 : 0;
+    };
+    while (c.node != binder_done) {
+        Step st;
+        if (!binder_aila_step(c, ln, bpre, ray.tmin, hit.t)) backtrack(st);
+        while (c.node < 0) {
+            st.tris += leaf_count(c.node);
+            intersect_leaf<false>(c.node, lt, ray, tpre, hit);
+            backtrack(st);
+        }
+        out.push_back(st);
+    }
+    return out;
+}
+
 struct Costs {
     double visit = 1.0, tri = 1.5, back = 0.5, pop = 0.3, climb = 0.6;
     double line = 0.0;  // per distinct node of a warp's load (stream section only)
@@ -521,12 +552,14 @@ int main(int argc, char** argv) {
                 std::function<Steps(const HostBvh&, const Ray&)> rec;
             };
             const BacktrackKeys kv = keys.view();
-            const Shape shapes[] = {{"stack", [](const HostBvh& t, const Ray& r) { return record_stack(t, r); }},
-                                    {"afra, 2-entry cache", record_afra<2>},
-                                    {"afra, 3-entry cache", record_afra<3>},
-                                    {"afra, 4-entry cache", record_afra<4>},
-                                    {"binder, 4-entry cache",
-                                     [kv](const HostBvh& t, const Ray& r) { return record_binder<4>(t, kv, r); }}};
+            const Shape shapes[] = {
+                {"stack", [](const HostBvh& t, const Ray& r) { return record_stack(t, r); }},
+                {"afra, 2-entry cache", record_afra<2>},
+                {"afra, 3-entry cache", record_afra<3>},
+                {"afra, 4-entry cache", record_afra<4>},
+                {"binder, 4-entry cache", [kv](const HostBvh& t, const Ray& r) { return record_binder<4>(t, kv, r); }},
+                {"binder_aila, 3 entries",
+                 [kv](const HostBvh& t, const Ray& r) { return record_binder_aila<binder_aila_cached>(t, kv, r); }}};
             double stack_ww = 0;
             for (const Shape& sh : shapes) {
                 double step = 0, ww = 0, work = 0;
