@@ -87,7 +87,9 @@ __device__ __forceinline__ void inner_step(int32_t& node, int32_t* stack, int& s
                             s.hit.t, t0);
     const bool h1 = ray_box(s.bpre, n.c1_lo_x, n.c1_hi_x, n.c1_lo_y, n.c1_hi_y, n.c1_lo_z, n.c1_hi_z, s.ray.tmin,
                             s.hit.t, t1);
-    const bool near1 = h1 && (!h0 || t1 < t0);  // ties: child 0 first, as trace_stack
+    // A missed child's distance as +inf, so one compare orders the hit ones (ties: child 0
+    // first, as trace_stack) and a miss never comes first.
+    const bool near1 = (h1 ? t1 : INFINITY) < (h0 ? t0 : INFINITY);
     const int32_t popped = stack[sp];
     if (h0 && h1) stack[++sp] = near1 ? n.child[0] : n.child[1];
     const bool none = !h0 && !h1;
