@@ -339,9 +339,13 @@ GROVE_HD void binder_aila_pass(BinderRefCursor<Cached>& c, const BacktrackKeys& 
     }
 }
 
-// 3 flags: with 4, ptxas (sm_90) keeps two of the ray's reciprocals in local memory, reloaded
-// every step; with 3 the kernel takes 64 registers and no spills.
-constexpr int binder_aila_cached = 3;
+// 3 flags by default: under ptxas's own register choice (sm_90) 4 kept two of the ray's
+// reciprocals in local memory, reloaded every step; with 3 the kernel takes 64 registers and no
+// spills. -DGROVE_BINDER_AILA_CACHE=N builds another size (the device variants bac2, bac4).
+#ifndef GROVE_BINDER_AILA_CACHE
+#define GROVE_BINDER_AILA_CACHE 3
+#endif
+constexpr int binder_aila_cached = GROVE_BINDER_AILA_CACHE;
 
 template <bool AnyHit, int Cached = binder_aila_cached, class NodeLoader, class TriLoader>
 GROVE_HD Hit trace_stackless_binder_aila(const BacktrackKeys& keys, const BvhNode* nodes, const NodeLoader& load_node,

@@ -52,10 +52,11 @@ __global__ void GROVE_TRACE_BOUNDS stackless_binder_kernel(KParams p) {
 // Explicit bounds instead of GROVE_TRACE_BOUNDS: under ptxas's own choice (CUDA 13.0, sm_90)
 // the any-hit kernel and the closest-hit dynamic-fetch kernel settle at 64 registers and
 // reload two or three of the ray's reciprocals from local memory every step; these bounds
-// give 64 registers (closest hit) and 72 (the others), none spilled. GROVE_TRACE_MIN_BLOCKS (the
+// give 64 registers (closest hit, 2 or 3 flags) and 72 (the others), none spilled. GROVE_TRACE_MIN_BLOCKS (the
 // occupancy sweep) does not apply to these two.
 template <bool AnyHit>
-__global__ void __launch_bounds__(warp::max_block, AnyHit ? 7 : 8) stackless_binder_aila_kernel(KParams p) {
+__global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached > 3 ? 7 : 8)
+    stackless_binder_aila_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     const int stride = gridDim.x * blockDim.x;
