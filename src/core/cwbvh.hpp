@@ -281,7 +281,7 @@ GROVE_HD bool cwbvh_intersect_leaves(const CwbvhWords& n, CwbvhLeaves& leaves, c
         float ts;
         const int s = cwbvh_pick<false>(leaves.t, leaves.mask, ts);
         leaves.mask &= ~(1u << s);
-        if (!AnyHit && ts > hit.t) break;                                            // the rest are farther still
+        if (!AnyHit && !within_hit(ts, hit.t)) break;                                // the rest are farther still
         const uint32_t meta = ((s < 4 ? n.w[6] : n.w[7]) >> (8 * (s & 3))) & 0xFFu;  // no runtime index into n
         if (intersect_tri_bits<AnyHit>(n.w[5], (meta >> 5) << (meta & 0x1Fu), load_tri, ray, tpre, hit) && AnyHit)
             return true;
@@ -415,7 +415,7 @@ GROVE_HD Hit trace_cwbvh_nearest(const NodeLoader& load_node, const TriLoader& l
             float ts;
             const int s = cwbvh_pick<true>(c.t, c.inner, ts);
             c.inner &= ~(1u << s);
-            if (ts > hit.t) continue;  // behind a hit in this node's leaves
+            if (!within_hit(ts, hit.t)) continue;  // behind a hit in this node's leaves
             const uint32_t child = n.w[4] + cw_popc(imask & ((1u << s) - 1u));
             if (c.inner == 0) {
                 node = child;
@@ -426,7 +426,7 @@ GROVE_HD Hit trace_cwbvh_nearest(const NodeLoader& load_node, const TriLoader& l
             }
         }
         if (have) continue;
-        while (sp > 0 && stack_t[sp - 1] > hit.t) --sp;
+        while (sp > 0 && !within_hit(stack_t[sp - 1], hit.t)) --sp;
         if (sp == 0) break;
         node = stack_node[--sp];
     }

@@ -51,6 +51,12 @@ GROVE_HD RayBoxPre make_ray_box_pre(const Ray& r) {
 // kernels would disagree).
 constexpr float box_far_scale = 1.00000095367431640625f;
 
+// Whether a pending box entered at t_entry still lies before the hit found since, by the box
+// test's own scaled comparison: a deferred box is dropped exactly when a fresh test would drop
+// it (an unscaled compare dropped boxes whose computed entry lands within the scale's ulps past
+// a nearer triangle inside them). False for a NaN entry (the packets' mark of a missed child).
+GROVE_HD bool within_hit(float t_entry, float hit_t) { return t_entry <= hit_t * box_far_scale; }
+
 // The entry and exit of a box from its per-axis near and far distances (Aila & Laine's
 // spanBegin/spanEnd). The device combines them with integer max/min on the bits: sm_90 has a
 // three-input integer min/max (ptxas fuses two into one IMNMX) but only two-input float ones,

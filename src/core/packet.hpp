@@ -35,7 +35,7 @@ struct PacketLane : RayState {
     float t0 = 0.0f, t1 = 0.0f;
 };
 // Per ray, the entry distances of the packet's stack entries (NaN: this ray missed that
-// child, so no distance passes `<= hit.t`, not even with hit.t infinite): traversal_stack_size
+// child, so no distance passes `within_hit`, not even with hit.t infinite): traversal_stack_size
 // floats outside the lane, which a runtime-indexed array member would move to local memory
 // with it (ptxas, sm_90).
 struct PacketStackLane : PacketLane {
@@ -167,7 +167,7 @@ GROVE_HD void trace_packet_stack(Warp& w, const NodeLoader& load_node, const Tri
         for (;;) {
             if (sp == 0) return;
             --sp;
-            if (w.ballot([&](const PacketStackLane& l) { return l.live && l.st[sp] <= l.hit.t; })) break;
+            if (w.ballot([&](const PacketStackLane& l) { return l.live && within_hit(l.st[sp], l.hit.t); })) break;
         }
         node = stack[sp];
     }
@@ -229,7 +229,8 @@ GROVE_HD void trace_packet_binder(Warp& w, const BacktrackKeys& keys, const Node
 #endif
                 for (int k = 0; k + 1 < packet_cache; ++k) cached[k] = cached[k + 1];
                 cached[packet_cache - 1] = -1;
-                const uint32_t need = w.ballot([](const PacketBinderLane& l) { return l.live && l.ct[0] <= l.hit.t; });
+                const uint32_t need =
+                    w.ballot([](const PacketBinderLane& l) { return l.live && within_hit(l.ct[0], l.hit.t); });
                 w.each([](PacketBinderLane& l) {
 #if GROVE_ON_DEVICE
 #pragma unroll

@@ -197,7 +197,7 @@ GROVE_HD bool afra_backtrack(AfraCursor<Bits, Cached>& c, const NodeLoader& load
             const AfraFlag f = c.take();
             cur = f.node;
             up = f.up;
-            if (!AnyHit && f.t > hit_t) continue;  // the box test's verdict with the hit found since
+            if (!AnyHit && !within_hit(f.t, hit_t)) continue;  // the box test's verdict with the hit found since
             c.node = cur;
             return true;
         }

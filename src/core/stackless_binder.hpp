@@ -184,7 +184,7 @@ GROVE_HD bool binder_backtrack(BinderCursor<Cached>& c, const BacktrackKeys& key
         c.bits.take_pending();
         if (cached) {
             const BinderFlag f = c.take();
-            if (!AnyHit && f.t > hit_t) continue;
+            if (!AnyHit && !within_hit(f.t, hit_t)) continue;
             c.node = f.node;
             return true;
         }
@@ -311,7 +311,7 @@ GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackK
         c.bits.take_pending();
         if (cached) {
             const BinderRefFlag f = c.take();
-            if (!AnyHit && f.t > hit_t) continue;
+            if (!AnyHit && !within_hit(f.t, hit_t)) continue;
             c.node = f.node;
             return;
         }
