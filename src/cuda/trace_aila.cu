@@ -88,7 +88,9 @@ __device__ __forceinline__ void inner_step(int32_t& node, int32_t* stack, int& s
     const bool h1 = ray_box(s.bpre, n.c1_lo_x, n.c1_hi_x, n.c1_lo_y, n.c1_hi_y, n.c1_lo_z, n.c1_hi_z, s.ray.tmin,
                             s.hit.t, t1);
     // A missed child's distance as +inf, so one compare orders the hit ones (ties: child 0
-    // first, as trace_stack) and a miss never comes first.
+    // first, as trace_stack) and a miss never comes first. It differs from the mask's choice only
+    // for a child hit at an entry of +inf (tmax +inf and every slab overflowing), where no finite
+    // triangle hit can lie.
     const bool near1 = (h1 ? t1 : INFINITY) < (h0 ? t0 : INFINITY);
     const int32_t popped = stack[sp];
     if (h0 && h1) stack[++sp] = near1 ? n.child[0] : n.child[1];
