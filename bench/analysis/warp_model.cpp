@@ -174,7 +174,7 @@ Steps record_binder_aila(const HostBvh& b, const BacktrackKeys& keys, const Ray&
         st.back = true;
         st.back_loads += probes ? probes + 1 : 0;
     };
-    while (c.node != binder_done) {
+    while (c.node != done_ref) {
         Step st;
         if (!binder_aila_step(c, ln, bpre, ray.tmin, hit.t)) backtrack(st);
         while (c.node < 0) {

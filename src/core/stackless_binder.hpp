@@ -233,9 +233,6 @@ GROVE_HD Hit trace_stackless_binder_ww(const BacktrackKeys& keys, const NodeLoad
 // through its parent's key: one table probe and one child-link load. The edge into a leaf
 // takes a key slot too, so trees of up to 64 levels.
 
-constexpr int32_t binder_done = 0x7fffffff;  // no node: the ray is done (neither inner nor a leaf)
-
-GROVE_HD bool binder_is_inner(int32_t ref) { return static_cast<uint32_t>(ref) < static_cast<uint32_t>(binder_done); }
 // Edges on a path of a tree of `depth` levels (root 1, leaves counted), leaf edges included.
 GROVE_HD int binder_aila_edges_needed(int depth) { return depth > 1 ? depth - 1 : 0; }
 inline void check_binder_aila_depth(int32_t depth, const char* who) {
@@ -263,7 +260,7 @@ template <int Cached>
 struct BinderRefCursor : FlagCache<BinderRefFlag, Cached> {
     BitStack64 bits;
     uint64_t key = 1;
-    int32_t node = 0;  // the current reference: inner, leaf or binder_done
+    int32_t node = 0;  // the current reference: inner, leaf or done_ref
 };
 
 // One inner step: test c.node's children against [tmin, hit_t]; go on to the nearer hit child
@@ -295,7 +292,7 @@ GROVE_HD bool binder_aila_step(BinderRefCursor<Cached>& c, const NodeLoader& loa
 }
 
 // On to the newest pending child that the hit so far does not cull (cached flags carry their
-// entry distance; one found through the table is taken untested); binder_done when none is
+// entry distance; one found through the table is taken untested); done_ref when none is
 // left, or when the table lacks a key (a wrong table must not hang a kernel). `loads` counts
 // the table slots read (the warp model's; null in the kernels).
 template <bool AnyHit, int Cached>
@@ -303,7 +300,7 @@ GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackK
                                     float hit_t, int* loads = nullptr) {
     for (;;) {
         if (c.bits.empty()) {
-            c.node = binder_done;
+            c.node = done_ref;
             return;
         }
         const bool cached = Cached > 0 && c.flag[0].node != 0;  // the newest flag is the lowest set bit
@@ -316,23 +313,23 @@ GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackK
             return;
         }
         const int32_t parent = binder_find(keys, c.key >> 1, loads);
-        c.node = parent >= 0 ? load_child_link(nodes, parent, static_cast<int>(c.key & 1u)) : binder_done;
+        c.node = parent >= 0 ? load_child_link(nodes, parent, static_cast<int>(c.key & 1u)) : done_ref;
         return;
     }
 }
 
 // One pass: inner steps until the node is a leaf (or done), then leaves until it is inner (or
-// done). The ray is done when c.node is binder_done.
+// done). The ray is done when c.node is done_ref.
 template <bool AnyHit, int Cached, class NodeLoader, class TriLoader>
 GROVE_HD void binder_aila_pass(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, const BvhNode* nodes,
                                const NodeLoader& load_node, const TriLoader& load_tri, const Ray& ray,
                                const RayBoxPre& bpre, const RayTriPre& tpre, Hit& hit) {
-    while (binder_is_inner(c.node))
+    while (is_inner_ref(c.node))
         if (!binder_aila_step(c, load_node, bpre, ray.tmin, hit.t))
             binder_aila_backtrack<AnyHit>(c, keys, nodes, hit.t);
     while (c.node < 0) {
         if (intersect_leaf<AnyHit>(c.node, load_tri, ray, tpre, hit) && AnyHit) {
-            c.node = binder_done;
+            c.node = done_ref;
             return;
         }
         binder_aila_backtrack<AnyHit>(c, keys, nodes, hit.t);
@@ -354,7 +351,7 @@ GROVE_HD Hit trace_stackless_binder_aila(const BacktrackKeys& keys, const BvhNod
     const RayTriPre tpre = make_ray_tri_pre(ray);
     Hit hit = miss_hit(ray);
     BinderRefCursor<Cached> c;
-    while (c.node != binder_done) binder_aila_pass<AnyHit>(c, keys, nodes, load_node, load_tri, ray, bpre, tpre, hit);
+    while (c.node != done_ref) binder_aila_pass<AnyHit>(c, keys, nodes, load_node, load_tri, ray, bpre, tpre, hit);
     return hit;
 }
 

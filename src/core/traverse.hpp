@@ -53,6 +53,11 @@ GROVE_HD bool intersect_tri(int32_t i, const TriLoader& load_tri, const Ray& ray
     return false;
 }
 
+// A node reference that is neither inner (>= 0) nor a leaf (< 0): the traversal is done (the
+// while-while kernels' stack sentinel).
+constexpr int32_t done_ref = 0x7fffffff;
+GROVE_HD bool is_inner_ref(int32_t ref) { return static_cast<uint32_t>(ref) < static_cast<uint32_t>(done_ref); }
+
 // Intersects a leaf's triangles. Returns true when any_hit found one.
 template <bool AnyHit, class TriLoader>
 GROVE_HD bool intersect_leaf(int32_t ref, const TriLoader& load_tri, const Ray& ray, const RayTriPre& pre,

@@ -55,15 +55,10 @@ using warp::lane_id;
 
 constexpr unsigned kFull = warp::full_mask;
 constexpr int kFetchThreshold = warp::fetch_threshold;
-constexpr int32_t kSentinel = 0x7fffffff;  // bottom of the stack / terminated
+constexpr int32_t kSentinel = done_ref;                  // bottom of the stack / terminated
 constexpr int kStackEntries = traversal_stack_size + 1;  // + the sentinel slot
 
 using KParams = BinaryParams;
-
-// Inner node: 0 <= ref < kSentinel (leaves are negative).
-__device__ __forceinline__ bool is_inner(int32_t ref) {
-    return static_cast<uint32_t>(ref) < static_cast<uint32_t>(kSentinel);
-}
 
 // On by default (measured 1.5-6% faster on an H100 with the other two forms, 2026-12-14);
 // -DGROVE_BRANCHLESS_STEP=0 builds the branching step.
@@ -117,7 +112,7 @@ __device__ __forceinline__ void speculative_iteration(int32_t& node, int32_t& le
                                                       const NodeLoader& ln, const TriLoader& lt, RayState& s) {
     // Inner loop, warp-uniform: lanes whose node is not inner sit it out (predicated).
     for (;;) {
-        if (is_inner(node)) {
+        if (is_inner_ref(node)) {
             inner_step(node, stack, sp, ln, s);
             // First leaf: postpone it and keep traversing (speculatively, with the old hit.t).
             if (node < 0 && leaf >= 0) {
@@ -127,7 +122,7 @@ __device__ __forceinline__ void speculative_iteration(int32_t& node, int32_t& le
         }
         // Continue while some lane is still searching for its first leaf. A lane that holds
         // a postponed leaf and whose node is a second leaf (or the sentinel) just waits.
-        if (!__any_sync(kFull, is_inner(node) && leaf >= 0)) break;
+        if (!__any_sync(kFull, is_inner_ref(node) && leaf >= 0)) break;
     }
     // Leaf loop: per lane, no warp operations (divergence is harmless here).
     while (leaf < 0) {
@@ -150,7 +145,7 @@ __device__ __forceinline__ void speculative_iteration(int32_t& node, int32_t& le
 template <bool AnyHit, class NodeLoader, class TriLoader>
 __device__ __forceinline__ void while_while_pass(int32_t& node, int32_t* stack, int& sp, const NodeLoader& ln,
                                                  const TriLoader& lt, RayState& s) {
-    while (is_inner(node)) inner_step(node, stack, sp, ln, s);
+    while (is_inner_ref(node)) inner_step(node, stack, sp, ln, s);
     while (node < 0) {
         if (intersect_leaf<AnyHit>(node, lt, s.ray, s.tpre, s.hit) && AnyHit) {
             node = kSentinel;

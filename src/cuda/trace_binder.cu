@@ -74,7 +74,7 @@ __global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_k
     const LdgTriLoader lt{p.bvh.tris};
     RayState r{};
     BinderRefCursor<binder_aila_cached> c;
-    c.node = binder_done;
+    c.node = done_ref;
     int ray_index = -1;      // the lane's ray, -1 = none
     bool exhausted = false;  // warp-uniform: the counter has passed n
     for (;;) {
@@ -84,7 +84,7 @@ __global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_k
         }
         if (!__any_sync(kFull, ray_index >= 0)) break;
         if (ray_index >= 0) binder_aila_pass<AnyHit>(c, p.bvh.keys, p.bvh.nodes, ln, lt, r.ray, r.bpre, r.tpre, r.hit);
-        if (ray_index >= 0 && c.node == binder_done) {
+        if (ray_index >= 0 && c.node == done_ref) {
             store_hit(p.hits, ray_index, r.hit);
             ray_index = -1;
         }
