@@ -12,7 +12,9 @@ namespace grove::cuda::warp {
 constexpr unsigned full_mask = 0xffffffffu;
 constexpr int max_block = 128;                      // __launch_bounds__ and the largest block tried
 constexpr int fetch_threshold = 20;                 // dynamic fetch below this many busy lanes (Aila: 20)
-constexpr int64_t chunk_rays = int64_t(1) << 30;    // rays per launch (int indices, int counter)
+// Rays per launch: the kernels index with int, and a grid-stride step i + stride (stride up to
+// n + block - 1) must stay below 2^31; 2^30 overflowed it for a block size that does not divide n.
+constexpr int64_t chunk_rays = int64_t(1) << 29;
 
 // The trace kernels' __launch_bounds__. GROVE_TRACE_MIN_BLOCKS > 0 asks ptxas for that many
 // resident blocks per SM, capping registers (10: 48, 12: 40), for the occupancy sweep of
