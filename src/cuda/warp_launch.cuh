@@ -1,10 +1,13 @@
 // Shared by the warp-level traversal kernels (trace_aila.cu, trace_hapala.cu, trace_ylitie.cu,
 // trace_afra.cu): warp batch fetching, dynamic fetch, and the launcher (block size from
-// occupancy, persistent grids, 2^30-ray chunks).
+// occupancy, persistent grids, 2^29-ray chunks).
 #pragma once
 #include <algorithm>
 #include <cstdint>
+#include <cstdlib>
+#include <string>
 
+#include "grove/error.hpp"
 #include "src/cuda/trace_common.cuh"
 
 namespace grove::cuda::warp {
@@ -89,12 +92,29 @@ LaunchCache kernel_resources(KernelFn k, int device, int block) {
 // Block size (from occupancy, or `fixed_block`) and the kernel's resources, cached per kernel
 // and device: queried once, not at every launch (trace() holds a lock around the launch, so the
 // statics are not raced).
+// GROVE_TRACE_BLOCK (32..max_block, a multiple of 32) overrides the block size for every trace
+// kernel, for the block-size sweep of the benchmark (the smaller blocks free an SM's slot sooner
+// after their slowest warp); an invalid value is an error, not ignored.
+inline int trace_block_override() {
+    static const int v = [] {
+        const char* e = std::getenv("GROVE_TRACE_BLOCK");
+        if (!e || !*e) return 0;
+        char* end = nullptr;
+        const long b = std::strtol(e, &end, 10);
+        if (*end || b < 32 || b > max_block || b % 32)
+            throw ::grove::Error(std::string("GROVE_TRACE_BLOCK=") + e + ": expected a multiple of 32 in [32, " +
+                                 std::to_string(max_block) + "]");
+        return static_cast<int>(b);
+    }();
+    return v;
+}
+
 template <class KernelFn>
 const LaunchCache& launch_config(KernelFn k, LaunchCache& c, const TraceArgs& a, int fixed_block = 0) {
     int dev = 0;
     GROVE_CUDA_CHECK(cudaGetDevice(&dev));
     if (c.device != dev) {
-        int block = fixed_block;
+        int block = fixed_block > 0 ? fixed_block : trace_block_override();
         if (block <= 0) {
             const int limit =
                 std::max(32, std::min(max_block, a.max_threads_per_sm > 0 ? a.max_threads_per_sm : max_block));
