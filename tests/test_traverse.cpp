@@ -801,12 +801,21 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
     {  // 64-bit path keys: 65 levels at most
         const Mesh m66 = generate_soup(66, 4);
         const HostBvh b66 = test::caterpillar_bvh(m66);
-        EXPECT_THROW(build_backtrack_keys(b66.view()), Error);
+        try {  // the table's own limit, whichever binder kernel asked for it
+            build_backtrack_keys(b66.view());
+            ADD_FAILURE() << "a 66-level tree got a key table";
+        } catch (const Error& e) {
+            const std::string msg = e.what();
+            EXPECT_NE(msg.find("backtrack key table's limit of 65 levels"), std::string::npos) << msg;
+            EXPECT_NE(msg.find("stackless_binder_aila* take at most 64"), std::string::npos) << msg;
+        }
         EXPECT_THROW(trace_cpu(b66.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless_binder), Error);
         // stackless_binder_aila's keys take the edge into a leaf too: 64 levels at most
         const Mesh m65 = generate_soup(65, 5);
         const HostBvh b65 = test::caterpillar_bvh(m65);
         EXPECT_EQ(binder_aila_edges_needed(64), binder_max_edges);
+        EXPECT_EQ(b65.depth, 65);
+        EXPECT_NO_THROW(build_backtrack_keys(b65.view()));  // the table holds 65 levels
         EXPECT_THROW(trace_cpu(b65.view(), rays.data(), hits.data(), 10, false, CpuKernel::stackless_binder_aila),
                      Error);
     }

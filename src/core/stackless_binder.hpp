@@ -34,6 +34,15 @@ inline void check_binder_depth(int32_t depth, const char* who) {
         throw Error("BVH depth " + std::to_string(depth) + " exceeds " + who + "'s limit of " +
                     std::to_string(binder_max_edges + 2) + " (64-bit path keys); use stackless_afra");
 }
+// The key table's own limit (attach_backtrack_keys, build_backtrack_keys): the tree's, whichever
+// stackless_binder kernel asked for the table (stackless_binder_aila* take one level fewer).
+inline void check_backtrack_table_depth(int32_t depth) {
+    if (afra_edges_needed(depth) > binder_max_edges)
+        throw Error("BVH depth " + std::to_string(depth) + " exceeds the backtrack key table's limit of " +
+                    std::to_string(binder_max_edges + 2) +
+                    " levels (64-bit path keys; stackless_binder_aila* take at most " +
+                    std::to_string(binder_max_edges + 1) + "); use stackless_afra");
+}
 inline void fail_broken_binder_tree(const char* who) {
     throw Error(std::string(who) + ": a parent link is broken, or the tree is deeper than its depth field says");
 }

@@ -205,7 +205,7 @@ HostBacktrackKeys build_backtrack_keys(const BvhView& b) {
     check_view_depth(b);
     HostBacktrackKeys out;
     if (b.node_count < 1) return out;
-    check_binder_depth(b.depth, "stackless_binder");
+    check_backtrack_table_depth(b.depth);
     const int bits = binder_table_bits(b.node_count);
     out.slots.assign(size_t{1} << bits, BkSlot{});
     out.shift = 64 - bits;

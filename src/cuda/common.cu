@@ -163,7 +163,7 @@ void attach_backtrack_keys(DeviceBvh& bvh, cudaStream_t stream) {
     if (bvh.node_count <= 0) throw Error("attach_backtrack_keys: the tree has no nodes");
     bvh.key_slot_count = 0;
     if (bvh.depth <= 0) throw Error("attach_backtrack_keys: the tree's depth is unset");
-    check_binder_depth(bvh.depth, "stackless_binder");
+    check_backtrack_table_depth(bvh.depth);
     // The host's per-node step (build_backtrack_keys), one thread per node.
     const int bits = binder_table_bits(bvh.node_count);
     const size_t slots = size_t{1} << bits;
