@@ -206,6 +206,16 @@ __global__ void GROVE_TRACE_BOUNDS aila_speculative_kernel(KParams p) {
 // Persistent warps fetching batches of 32 rays from the counter. Speculative: Aila & Laine's
 // body (aila_persistent); else the plain while-while body (aila_persistent_ww: no block holds its
 // SM slot for its slowest warp, no launch tail, no speculation).
+// GROVE_PERSISTENT_BATCHES=K (default 1): a fetch takes K consecutive batches, traced one after
+// the other by the warp, so that neighbouring 8x4 tiles share the SM's L1 as they do in a block of
+// the non-persistent kernels (the device variant pb4; the H200 traced aila_persistent_ww 4-11%
+// below aila_while_while with K = 1, 2026-12-24).
+#ifndef GROVE_PERSISTENT_BATCHES
+#define GROVE_PERSISTENT_BATCHES 1
+#endif
+constexpr int kPersistentBatches = GROVE_PERSISTENT_BATCHES;
+static_assert(kPersistentBatches >= 1 && kPersistentBatches <= 64, "GROVE_PERSISTENT_BATCHES: 1..64");
+
 template <bool AnyHit, bool Speculative>
 __global__ void GROVE_TRACE_BOUNDS aila_persistent_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
@@ -213,13 +223,18 @@ __global__ void GROVE_TRACE_BOUNDS aila_persistent_kernel(KParams p) {
     int32_t stack[kStackEntries];
     stack[0] = kSentinel;
     for (;;) {
-        const int base = fetch_batch(p.counter);
-        if (base >= p.n) break;  // warp-uniform: base came from one shuffle
-        if constexpr (Speculative) {
-            speculative_batch<AnyHit>(p, base, stack, ln, lt);
-        } else {
-            const int i = base + lane_id();
-            if (i < p.n) while_while_ray<AnyHit>(p, i, stack, ln, lt);
+        const int first = fetch_batch(p.counter, 32 * kPersistentBatches);
+        if (first >= p.n) break;  // warp-uniform: first came from one shuffle
+#pragma unroll 1
+        for (int k = 0; k < kPersistentBatches; ++k) {
+            const int base = first + 32 * k;
+            if (base >= p.n) break;  // warp-uniform
+            if constexpr (Speculative) {
+                speculative_batch<AnyHit>(p, base, stack, ln, lt);
+            } else {
+                const int i = base + lane_id();
+                if (i < p.n) while_while_ray<AnyHit>(p, i, stack, ln, lt);
+            }
         }
     }
 }

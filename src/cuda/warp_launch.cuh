@@ -36,9 +36,9 @@ __device__ __forceinline__ int lane_id() { return static_cast<int>(threadIdx.x &
 
 // 32 rays for the warp: lane 0 bumps the counter and broadcasts the base. Called by all 32
 // lanes together, from warp-uniform control flow only.
-__device__ __forceinline__ int fetch_batch(int* counter) {
+__device__ __forceinline__ int fetch_batch(int* counter, int rays = 32) {
     int base = 0;
-    if (lane_id() == 0) base = atomicAdd(counter, 32);
+    if (lane_id() == 0) base = atomicAdd(counter, rays);
     return __shfl_sync(full_mask, base, 0);
 }
 
