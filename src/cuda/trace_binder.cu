@@ -22,7 +22,6 @@
 // Under ITS: every vote is over the full warp from warp-uniform control flow with an explicit
 // predicate ("holds a ray"), as in trace_afra.cu; no shared memory.
 #include <string>
-#include <type_traits>
 
 #include "grove/error.hpp"
 #include "src/core/stackless_binder.hpp"
@@ -141,6 +140,7 @@ struct Tag {
     template <bool A>
     static constexpr KernelFn kernel =
         DynamicFetch ? stackless_binder_df_kernel<A, Speculative> : stackless_binder_kernel<A>;
+    static void check_depth(int32_t depth) { check_binder_depth(depth, name); }
 };
 
 template <bool DynamicFetch>
@@ -150,14 +150,12 @@ struct AilaTag {
     template <bool A>
     static constexpr KernelFn kernel =
         DynamicFetch ? stackless_binder_aila_df_kernel<A> : stackless_binder_aila_kernel<A>;
+    static void check_depth(int32_t depth) { check_binder_aila_depth(depth, name); }  // one level fewer
 };
 
 template <class T>
 TraceLaunch launch(const TraceArgs& a) {
-    if constexpr (std::is_same_v<T, AilaTag<false>> || std::is_same_v<T, AilaTag<true>>)
-        check_binder_aila_depth(a.bvh.depth, T::name);
-    else
-        check_binder_depth(a.bvh.depth, T::name);
+    T::check_depth(a.bvh.depth);
     return warp::launch_chunked<T>(a, binary_params(a));
 }
 
