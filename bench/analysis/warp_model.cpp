@@ -465,6 +465,10 @@ int main(int argc, char** argv) {
                    "ray order of the SIMT section: rows (as generated), tiles (primary rays in 8x4 "
                    "pixel tiles, secondary rays after them) or sorted (grove::sort_rays)")
         ->check(CLI::IsMember({"rows", "tiles", "sorted"}));
+    int hot = 0;
+    app.add_option("--hot", hot,
+                   "also list the N primary-ray warps of the chosen order that the while-while stack "
+                   "kernel takes longest over (every warp; compare the GPU's warp clocks, wclk)");
     CLI11_PARSE(app, argc, argv);
     try {
         const Scene s = load_scene(scene);
@@ -545,6 +549,56 @@ int main(int argc, char** argv) {
             sort_rays(diffuse.data(), static_cast<int64_t>(diffuse.size()), box, d.data(), idx.data());
             diffuse = d;
         }
+        if (hot > 0) {
+            // Every warp of the primary rays in launch order: the long ones set a launch's makespan.
+            struct Warp {
+                size_t batch;
+                double cost;
+                int max_nodes, max_tris;
+                double mean_nodes;
+            };
+            std::vector<Warp> ws;
+            for (size_t base = 0; base + 32 <= ordered.size(); base += 32) {
+                std::vector<Steps> lanes;
+                Warp w{base / 32, 0, 0, 0, 0};
+                for (int i = 0; i < 32; ++i) {
+                    int nl = 0, tt = 0;
+                    lanes.push_back(record_stack(b, ordered[base + i], &nl, &tt));
+                    w.max_nodes = std::max(w.max_nodes, nl);
+                    w.max_tris = std::max(w.max_tris, tt);
+                    w.mean_nodes += nl / 32.0;
+                }
+                w.cost = cost_while_while(lanes, costs);
+                ws.push_back(w);
+            }
+            std::vector<double> c;
+            for (const Warp& w : ws) c.push_back(w.cost);
+            std::sort(c.begin(), c.end());
+            const auto pct = [&](double q) { return c[std::min(c.size() - 1, static_cast<size_t>(q * c.size()))]; };
+            std::printf("\nPrimary warps (%s), while-while stack cost: median %.1f, p90 %.1f, p99 %.1f, max %.1f\n",
+                        order.c_str(), pct(0.5), pct(0.9), pct(0.99), c.back());
+            std::sort(ws.begin(), ws.end(), [](const Warp& a, const Warp& b) { return a.cost > b.cost; });
+            std::printf("%8s %10s %10s %10s %10s %10s\n", "batch", "pixel", "cost", "max nodes", "max tris",
+                        "mean nodes");
+            for (int k = 0; k < hot && k < static_cast<int>(ws.size()); ++k) {
+                const Warp& w = ws[k];
+                const size_t r0 = w.batch * 32;  // the batch's first ray, as a pixel
+                int px, py;
+                if (order == "tiles") {
+                    const int tiles_x = width / 8;
+                    px = static_cast<int>(w.batch % tiles_x) * 8;
+                    py = static_cast<int>(w.batch / tiles_x) * 4;
+                } else {
+                    px = static_cast<int>(r0 % width);
+                    py = static_cast<int>(r0 / width);
+                }
+                char at[32];
+                std::snprintf(at, sizeof at, "%d,%d", px, py);
+                std::printf("%8zu %10s %10.1f %10d %10d %10.1f\n", w.batch, at, w.cost, w.max_nodes, w.max_tris,
+                            w.mean_nodes);
+            }
+        }
+
         std::printf(
             "\nSIMT cost per warp (32 consecutive rays), closest hit; speed against the stack's while-while\n"
             "shape (aila_while_while), and the while-while shape's SIMT efficiency (mean lane work / cost)\n");
