@@ -438,6 +438,67 @@ double cost_stream(const HostBvh& b, const BacktrackKeys& keys, const Ray* rays,
         cost += tris * k.tri;
     }
 }
+
+// One warp of 32 rays through the while-while stack kernel where, at each outer iteration,
+// lanes whose ray is done take the bottom (oldest) stack entry of a busy lane: its ray, its
+// subtree, its current t (share_t: also the owner's later t at each outer iteration, and the
+// owner the helpers' t). Returns the cost; `steals` counts the entries taken.
+double cost_ww_steal(const HostBvh& b, const Ray* rays, bool share_t, const Costs& k, double steal_cost,
+                     int* steals = nullptr) {
+    std::vector<StackLane> lane(32);
+    std::vector<int> owner(32);
+    for (int i = 0; i < 32; ++i) lane[i].init(b, rays[i]), owner[i] = i;
+    double cost = 0;
+    const auto busy = [&](int i) { return lane[i].node != StackLane::done; };
+    for (;;) {
+        int idle[32], donors[32], ni = 0, nd = 0;
+        for (int i = 0; i < 32; ++i) (busy(i) ? (lane[i].stack.empty() ? 0 : (donors[nd++] = i)) : (idle[ni++] = i));
+        if (ni == 32) return cost;
+        if (share_t) {
+            // Each ray's t is the least of its lanes'.
+            float t[32];
+            for (int i = 0; i < 32; ++i) t[i] = lane[i].hit.t;
+            for (int i = 0; i < 32; ++i) t[owner[i]] = std::min(t[owner[i]], lane[i].hit.t);
+            for (int i = 0; i < 32; ++i) lane[i].hit.t = std::min(lane[i].hit.t, t[owner[i]]);
+        }
+        const int m = std::min(ni, nd);
+        for (int j = 0; j < m; ++j) {
+            StackLane& d = lane[donors[j]];
+            StackLane& h = lane[idle[j]];
+            const float t = d.hit.t;
+            h.init(b, d.ray);
+            h.hit.t = t;
+            if (std::getenv("GROVE_STEAL_TOP")) {
+                h.node = d.stack.back();
+                d.stack.pop_back();
+            } else {
+                h.node = d.stack.front();
+                d.stack.erase(d.stack.begin());
+            }
+            owner[idle[j]] = owner[donors[j]];
+        }
+        if (m) cost += steal_cost;
+        if (steals) *steals += m;
+        for (;;) {
+            double back = -1;
+            for (int i = 0; i < 32; ++i) {
+                int32_t v = -1;
+                if (busy(i)) back = std::max(back, lane[i].step(false, k, v));
+            }
+            if (back >= 0) cost += k.visit + back;
+            bool searching = false;
+            for (int i = 0; i < 32; ++i) searching = searching || lane[i].searching(false);
+            if (!searching) break;
+        }
+        int tris = 0;
+        for (int i = 0; i < 32; ++i) {
+            if (!busy(i)) continue;
+            bool finished = false;
+            tris = std::max(tris, lane[i].leaves(false, finished));
+        }
+        cost += tris * k.tri;
+    }
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -556,11 +617,12 @@ int main(int argc, char** argv) {
                 double cost;
                 int max_nodes, max_tris;
                 double mean_nodes;
+                double steal = 0, steal_shared = 0;
             };
             std::vector<Warp> ws;
             for (size_t base = 0; base + 32 <= ordered.size(); base += 32) {
                 std::vector<Steps> lanes;
-                Warp w{base / 32, 0, 0, 0, 0};
+                Warp w{base / 32, 0, 0, 0, 0, 0, 0};
                 for (int i = 0; i < 32; ++i) {
                     int nl = 0, tt = 0;
                     lanes.push_back(record_stack(b, ordered[base + i], &nl, &tt));
@@ -569,8 +631,26 @@ int main(int argc, char** argv) {
                     w.mean_nodes += nl / 32.0;
                 }
                 w.cost = cost_while_while(lanes, costs);
+                w.steal = cost_ww_steal(b, &ordered[base], false, costs, 2.0);
+                w.steal_shared = cost_ww_steal(b, &ordered[base], true, costs, 2.0);
                 ws.push_back(w);
             }
+            double sum[3] = {0, 0, 0}, top[3] = {0, 0, 0};
+            for (const Warp& w : ws) {
+                sum[0] += w.cost, sum[1] += w.steal, sum[2] += w.steal_shared;
+                top[0] = std::max(top[0], w.cost), top[1] = std::max(top[1], w.steal);
+                top[2] = std::max(top[2], w.steal_shared);
+            }
+            std::printf(
+                "\nIdle lanes taking busy lanes' oldest stack entries (steal cost 2): mean warp %.1f -> %.1f "
+                "(t frozen) / %.1f (t shared); longest warp %.1f -> %.1f / %.1f\n",
+                sum[0] / ws.size(), sum[1] / ws.size(), sum[2] / ws.size(), top[0], top[1], top[2]);
+            if (const char* dump = std::getenv("GROVE_MODEL_DUMP"))  // batch, cost, steal, shared t per warp
+                if (FILE* f = std::fopen(dump, "w")) {
+                    for (const Warp& w : ws)
+                        std::fprintf(f, "%zu %.2f %.2f %.2f\n", w.batch, w.cost, w.steal, w.steal_shared);
+                    std::fclose(f);
+                }
             std::vector<double> c;
             for (const Warp& w : ws) c.push_back(w.cost);
             std::sort(c.begin(), c.end());
@@ -578,8 +658,8 @@ int main(int argc, char** argv) {
             std::printf("\nPrimary warps (%s), while-while stack cost: median %.1f, p90 %.1f, p99 %.1f, max %.1f\n",
                         order.c_str(), pct(0.5), pct(0.9), pct(0.99), c.back());
             std::sort(ws.begin(), ws.end(), [](const Warp& a, const Warp& b) { return a.cost > b.cost; });
-            std::printf("%8s %10s %10s %10s %10s %10s\n", "batch", "pixel", "cost", "max nodes", "max tris",
-                        "mean nodes");
+            std::printf("%8s %10s %10s %10s %10s %10s %10s %10s\n", "batch", "pixel", "cost", "max nodes", "max tris",
+                        "mean nodes", "steal", "shared t");
             for (int k = 0; k < hot && k < static_cast<int>(ws.size()); ++k) {
                 const Warp& w = ws[k];
                 const size_t r0 = w.batch * 32;  // the batch's first ray, as a pixel
@@ -594,8 +674,8 @@ int main(int argc, char** argv) {
                 }
                 char at[32];
                 std::snprintf(at, sizeof at, "%d,%d", px, py);
-                std::printf("%8zu %10s %10.1f %10d %10d %10.1f\n", w.batch, at, w.cost, w.max_nodes, w.max_tris,
-                            w.mean_nodes);
+                std::printf("%8zu %10s %10.1f %10d %10d %10.1f %10.1f %10.1f\n", w.batch, at, w.cost, w.max_nodes,
+                            w.max_tris, w.mean_nodes, w.steal, w.steal_shared);
             }
         }
 

@@ -11,6 +11,8 @@
 //                       hold a ray, the empty lanes fetch new rays.
 //   aila_persistent_ww  persistent warps, plain while-while body (no speculation).
 //   aila_dynamic_fetch_ww  dynamic fetch between while-while passes, no speculation.
+//   aila_ww_steal       while-while where lanes whose ray is done take stack entries of the
+//                       warp's busy lanes (grove's, for the long warps of a launch's tail).
 //
 // All: nearest child first (entry distances from the shared test_children), both children
 // tested per step, the stack in local memory with a sentinel at the bottom.
@@ -64,8 +66,8 @@ constexpr int kStackEntries = traversal_stack_size + 1;  // + the sentinel slot
 
 using KParams = BinaryParams;
 
-// -DGROVE_WARP_CLOCKS=1 (a diagnostic build only, the device variant wclk): aila_while_while and
-// aila_persistent_ww record each warp batch's start and end (%globaltimer, ns) and SM, and the
+// -DGROVE_WARP_CLOCKS=1 (a diagnostic build only, the device variant wclk): aila_while_while,
+// aila_ww_steal and aila_persistent_ww record each warp batch's start and end (%globaltimer, ns) and SM, and the
 // launcher writes them to $GROVE_WARP_CLOCKS_OUT/NAME-SEQ.bin after each launch (synchronising):
 // where does a 786K-ray primary launch spend its time, in its tail or in every warp?
 #ifndef GROVE_WARP_CLOCKS
@@ -321,6 +323,120 @@ __global__ void GROVE_TRACE_BOUNDS aila_dynamic_fetch_kernel(KParams p) {
     }
 }
 
+// aila_ww_steal: the while-while body, where a lane whose ray is done takes the next stack
+// entry of a busy lane of its warp (the one the donor would pop next) and traverses that
+// subtree for the donor's ray. Not from Aila & Laine: grove's answer to the primary-ray tail
+// that the warp clocks showed (2026-12-24, H200, conference view 0 in 8x4 tiles: the longest warp
+// ran 10x the median, 117 us of the launch's 141, while most lanes of it had finished; the
+// CPU's grove_warp_model --hot names the same warps and prices them 15-40% cheaper with stealing).
+// At each pass boundary (warp-uniform): lanes fold their hits into the ray's owner lane (the
+// lane that loaded it) and cull at the group's nearest t; a finished lane with no busy helper
+// stores its ray's hit and may then take work. Helpers cull at the donor's t when they take the
+// entry and at the group's t at each later boundary, so they test nothing the owner would have
+// culled at that time. Ties between lanes at one t go to the lowest lane.
+__device__ __forceinline__ unsigned ordered_key(float t) {
+    const unsigned b = __float_as_uint(t);
+    return (b & 0x80000000u) ? ~b : (b | 0x80000000u);  // unsigned order = float order
+}
+
+template <bool AnyHit>
+__device__ __forceinline__ void steal_merge(RayState& s, int32_t& node, int owner) {
+    const int lane = lane_id();
+    const unsigned g = __match_any_sync(kFull, owner);  // the lanes on one ray
+    const unsigned key = ordered_key(s.hit.t);
+    const unsigned best = __reduce_min_sync(g, key);
+    const unsigned cand = __ballot_sync(kFull, s.hit.prim >= 0 && key == best) & g;
+    const int src = cand ? __ffs(cand) - 1 : lane;
+    const float t = __shfl_sync(kFull, s.hit.t, src);
+    const int32_t prim = __shfl_sync(kFull, s.hit.prim, src);
+    const float u = __shfl_sync(kFull, s.hit.u, src), v = __shfl_sync(kFull, s.hit.v, src);
+    if (cand) {
+        if (lane == owner) {
+            s.hit = {t, prim, u, v};
+        } else {
+            s.hit.t = t;  // the owner holds the hit; cull at it
+            s.hit.prim = -1;
+        }
+        if (AnyHit) node = kSentinel;  // the ray has a hit: every lane on it stops
+    }
+}
+
+// 64 registers, 8 blocks of 128 per SM (ptxas, sm_90); -DGROVE_STEAL_MIN_BLOCKS=9 asks for the
+// while-while kernel's 9 at 56 registers (36-44 bytes spilled), the device variant st9.
+#ifndef GROVE_STEAL_MIN_BLOCKS
+#define GROVE_STEAL_MIN_BLOCKS 8
+#endif
+template <bool AnyHit>
+__global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_ww_steal_kernel(KParams p) {
+    const LdgNodeLoader ln{p.bvh.nodes};
+    const LdgTriLoader lt{p.bvh.tris};
+    int32_t stack[kStackEntries];
+    stack[0] = kSentinel;
+    const int lane = lane_id();
+    const int stride = (gridDim.x * blockDim.x) & ~31;
+    for (int base = (blockIdx.x * blockDim.x + threadIdx.x) & ~31; base < p.n; base += stride) {  // warp-uniform
+#if GROVE_WARP_CLOCKS
+        const unsigned long long t0 = globaltimer_ns();
+#endif
+        const int i = base + lane;
+        bool pending = i < p.n;  // this lane's ray: its hit not yet stored
+        RayState s;
+        init_ray(s, load_ray(p.rays, pending ? i : p.n - 1));
+        int32_t node = pending ? 0 : kSentinel;
+        int sp = 0, owner = lane;
+        bool stolen = false;  // warp-uniform: some lane has worked for another's ray
+        for (;;) {
+            if (stolen) steal_merge<AnyHit>(s, node, owner);
+            const bool done = node == kSentinel;
+            if (stolen && done) owner = lane;  // its work is folded into the owner
+            unsigned helped = 0;               // lanes whose ray a busy helper still works on
+            if (stolen) helped = __reduce_or_sync(kFull, !done && owner != lane ? 1u << owner : 0u);
+            const bool free_lane = done && !((helped >> lane) & 1u);
+            if (pending && free_lane) {
+                store_hit(p.hits, i, s.hit);
+                pending = false;
+            }
+            if (!__any_sync(kFull, !done)) break;
+            const unsigned donors = __ballot_sync(kFull, !done && sp > 0);
+            const unsigned takers = __ballot_sync(kFull, free_lane);
+            if (donors && takers) {
+                // The k-th taker (in lane order) takes from the k-th donor.
+                const unsigned below = (1u << lane) - 1u;
+                const int n = min(__popc(donors), __popc(takers));
+                const int rank = __popc(takers & below);
+                const bool take = free_lane && rank < n;
+                const bool give = ((donors >> lane) & 1u) && __popc(donors & below) < n;
+                unsigned m = donors;
+                for (int k = 0; take && k < rank; ++k) m &= m - 1u;
+                const int src = take ? __ffs(m) - 1 : lane;
+                Ray r;
+                r.org.x = __shfl_sync(kFull, s.ray.org.x, src);
+                r.org.y = __shfl_sync(kFull, s.ray.org.y, src);
+                r.org.z = __shfl_sync(kFull, s.ray.org.z, src);
+                r.tmin = __shfl_sync(kFull, s.ray.tmin, src);
+                r.dir.x = __shfl_sync(kFull, s.ray.dir.x, src);
+                r.dir.y = __shfl_sync(kFull, s.ray.dir.y, src);
+                r.dir.z = __shfl_sync(kFull, s.ray.dir.z, src);
+                r.tmax = __shfl_sync(kFull, s.hit.t, src);
+                const int32_t entry = __shfl_sync(kFull, stack[sp], src);
+                const int new_owner = __shfl_sync(kFull, owner, src);
+                if (give) --sp;
+                if (take) {
+                    init_ray(s, r);
+                    node = entry;
+                    sp = 0;
+                    owner = new_owner;
+                }
+                stolen = true;
+            }
+            if (node != kSentinel) while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
+        }
+#if GROVE_WARP_CLOCKS
+        record_batch(base, t0, p.n);
+#endif
+    }
+}
+
 // ---- launchers ----
 
 using KernelFn = void (*)(KParams);
@@ -378,6 +494,12 @@ struct DynamicFetchWw {
     static constexpr bool persistent = true;
     template <bool A> static constexpr KernelFn kernel = aila_dynamic_fetch_kernel<A, false>;
 };
+struct WwSteal {
+    static constexpr const char* name = "aila_ww_steal";
+    static constexpr bool persistent = false;
+    template <bool A>
+    static constexpr KernelFn kernel = aila_ww_steal_kernel<A>;
+};
 struct DynamicFetch {
     static constexpr const char* name = "aila_dynamic_fetch";
     static constexpr bool persistent = true;
@@ -393,6 +515,7 @@ void register_aila_kernels(KernelList& out) {
     out.push_back({DynamicFetch::name, launch<DynamicFetch>, true, false});
     out.push_back({PersistentWw::name, launch<PersistentWw>, true, false});
     out.push_back({DynamicFetchWw::name, launch<DynamicFetchWw>, true, false});
+    out.push_back({WwSteal::name, launch<WwSteal>, true, false});
 }
 
 }  // namespace grove::cuda
