@@ -440,10 +440,11 @@ double cost_stream(const HostBvh& b, const BacktrackKeys& keys, const Ray* rays,
 }
 
 // One warp of 32 rays through the while-while stack kernel where, at each outer iteration,
-// lanes whose ray is done take the bottom (oldest) stack entry of a busy lane: its ray, its
-// subtree, its current t (share_t: also the owner's later t at each outer iteration, and the
-// owner the helpers' t). Returns the cost; `steals` counts the entries taken.
-double cost_ww_steal(const HostBvh& b, const Ray* rays, bool share_t, const Costs& k, double steal_cost,
+// lanes whose ray is done take a stack entry of a busy lane (the next it would pop, as
+// aila_ww_steal; oldest: the bottom one instead): its ray, its subtree, its current t (share_t:
+// each ray's lanes then cull at their least t at every outer iteration, as aila_ww_steal).
+// Returns the cost; `steals` counts the entries taken.
+double cost_ww_steal(const HostBvh& b, const Ray* rays, bool share_t, bool oldest, const Costs& k, double steal_cost,
                      int* steals = nullptr) {
     std::vector<StackLane> lane(32);
     std::vector<int> owner(32);
@@ -468,12 +469,12 @@ double cost_ww_steal(const HostBvh& b, const Ray* rays, bool share_t, const Cost
             const float t = d.hit.t;
             h.init(b, d.ray);
             h.hit.t = t;
-            if (std::getenv("GROVE_STEAL_TOP")) {
-                h.node = d.stack.back();
-                d.stack.pop_back();
-            } else {
+            if (oldest) {
                 h.node = d.stack.front();
                 d.stack.erase(d.stack.begin());
+            } else {
+                h.node = d.stack.back();
+                d.stack.pop_back();
             }
             owner[idle[j]] = owner[donors[j]];
         }
@@ -530,6 +531,9 @@ int main(int argc, char** argv) {
     app.add_option("--hot", hot,
                    "also list the N primary-ray warps of the chosen order that the while-while stack "
                    "kernel takes longest over (every warp; compare the GPU's warp clocks, wclk)");
+    std::string hot_dump;
+    app.add_option("--hot-dump", hot_dump,
+                   "with --hot: every warp's costs to this file (batch, ww, steal, steal with shared t)");
     CLI11_PARSE(app, argc, argv);
     try {
         const Scene s = load_scene(scene);
@@ -631,8 +635,8 @@ int main(int argc, char** argv) {
                     w.mean_nodes += nl / 32.0;
                 }
                 w.cost = cost_while_while(lanes, costs);
-                w.steal = cost_ww_steal(b, &ordered[base], false, costs, 2.0);
-                w.steal_shared = cost_ww_steal(b, &ordered[base], true, costs, 2.0);
+                w.steal = cost_ww_steal(b, &ordered[base], false, false, costs, 2.0);
+                w.steal_shared = cost_ww_steal(b, &ordered[base], true, false, costs, 2.0);
                 ws.push_back(w);
             }
             double sum[3] = {0, 0, 0}, top[3] = {0, 0, 0};
@@ -642,11 +646,12 @@ int main(int argc, char** argv) {
                 top[2] = std::max(top[2], w.steal_shared);
             }
             std::printf(
-                "\nIdle lanes taking busy lanes' oldest stack entries (steal cost 2): mean warp %.1f -> %.1f "
+                "\nIdle lanes taking busy lanes' next stack entries (aila_ww_steal, steal cost 2): mean warp %.1f -> "
+                "%.1f "
                 "(t frozen) / %.1f (t shared); longest warp %.1f -> %.1f / %.1f\n",
                 sum[0] / ws.size(), sum[1] / ws.size(), sum[2] / ws.size(), top[0], top[1], top[2]);
-            if (const char* dump = std::getenv("GROVE_MODEL_DUMP"))  // batch, cost, steal, shared t per warp
-                if (FILE* f = std::fopen(dump, "w")) {
+            if (!hot_dump.empty())  // batch, cost, steal (t frozen), steal (t shared) per warp
+                if (FILE* f = std::fopen(hot_dump.c_str(), "w")) {
                     for (const Warp& w : ws)
                         std::fprintf(f, "%zu %.2f %.2f %.2f\n", w.batch, w.cost, w.steal, w.steal_shared);
                     std::fclose(f);
