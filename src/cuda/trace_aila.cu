@@ -330,34 +330,41 @@ __global__ void GROVE_TRACE_BOUNDS aila_dynamic_fetch_kernel(KParams p) {
 // ran 10x the median, 117 us of the launch's 141, while most lanes of it had finished; the
 // CPU's grove_warp_model --hot names the same warps and prices them 15-40% cheaper with stealing).
 // At each pass boundary (warp-uniform): lanes fold their hits into the ray's owner lane (the
-// lane that loaded it) and cull at the group's nearest t; a finished lane with no busy helper
+// lane that loaded it) and cull at the ray's nearest t; a finished lane with no busy helper
 // stores its ray's hit and may then take work. Helpers cull at the donor's t when they take the
-// entry and at the group's t at each later boundary, so they test nothing the owner would have
-// culled at that time. Ties between lanes at one t go to the lowest lane.
+// entry and at the ray's t at each later boundary, so they test nothing the owner would have
+// culled at that time. Ties at one t go to the smaller primitive, as everywhere (intersect_tri).
 __device__ __forceinline__ unsigned ordered_key(float t) {
     const unsigned b = __float_as_uint(t);
     return (b & 0x80000000u) ? ~b : (b | 0x80000000u);  // unsigned order = float order
 }
 
+// Folds each helped ray's hits into its owner lane. All 32 lanes call it; `groups` (warp-uniform)
+// has a bit for each owner that some other lane works for. One pass per such ray, with full-warp
+// reductions: a reduction over per-lane group masks would run once per distinct mask.
 template <bool AnyHit>
-__device__ __forceinline__ void steal_merge(RayState& s, int32_t& node, int owner) {
+__device__ __forceinline__ void steal_merge(RayState& s, int32_t& node, int owner, unsigned groups) {
     const int lane = lane_id();
-    const unsigned g = __match_any_sync(kFull, owner);  // the lanes on one ray
     const unsigned key = ordered_key(s.hit.t);
-    const unsigned best = __reduce_min_sync(g, key);
-    const unsigned cand = __ballot_sync(kFull, s.hit.prim >= 0 && key == best) & g;
-    const int src = cand ? __ffs(cand) - 1 : lane;
-    const float t = __shfl_sync(kFull, s.hit.t, src);
-    const int32_t prim = __shfl_sync(kFull, s.hit.prim, src);
-    const float u = __shfl_sync(kFull, s.hit.u, src), v = __shfl_sync(kFull, s.hit.v, src);
-    if (cand) {
-        if (lane == owner) {
-            s.hit = {t, prim, u, v};
-        } else {
-            s.hit.t = t;  // the owner holds the hit; cull at it
-            s.hit.prim = -1;
+    for (; groups; groups &= groups - 1u) {
+        const int o = __ffs(groups) - 1;
+        const bool in = owner == o;
+        const unsigned best = __reduce_min_sync(kFull, in ? key : ~0u);
+        const bool at_best = in && s.hit.prim >= 0 && key == best;
+        const unsigned prim = __reduce_min_sync(kFull, at_best ? static_cast<unsigned>(s.hit.prim) : ~0u);
+        if (prim == ~0u) continue;  // no hit on this ray yet (warp-uniform)
+        const int src = __ffs(__ballot_sync(kFull, at_best && static_cast<unsigned>(s.hit.prim) == prim)) - 1;
+        const float t = __shfl_sync(kFull, s.hit.t, src);
+        const float u = __shfl_sync(kFull, s.hit.u, src), v = __shfl_sync(kFull, s.hit.v, src);
+        if (in) {
+            if (lane == o) {
+                s.hit = {t, static_cast<int32_t>(prim), u, v};
+            } else {
+                s.hit.t = t;  // the owner holds the hit; cull at it
+                s.hit.prim = -1;
+            }
+            if (AnyHit) node = kSentinel;  // the ray has a hit: every lane on it stops
         }
-        if (AnyHit) node = kSentinel;  // the ray has a hit: every lane on it stops
     }
 }
 
@@ -384,13 +391,14 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
         init_ray(s, load_ray(p.rays, pending ? i : p.n - 1));
         int32_t node = pending ? 0 : kSentinel;
         int sp = 0, owner = lane;
-        bool stolen = false;  // warp-uniform: some lane has worked for another's ray
+        unsigned helped = 0;  // warp-uniform: a bit for each lane whose ray another lane works on (or has)
         for (;;) {
-            if (stolen) steal_merge<AnyHit>(s, node, owner);
+            if (helped) {
+                steal_merge<AnyHit>(s, node, owner, helped);
+                if (node == kSentinel) owner = lane;  // its work is folded into the owner
+                helped = __reduce_or_sync(kFull, owner != lane ? 1u << owner : 0u);  // busy helpers only now
+            }
             const bool done = node == kSentinel;
-            if (stolen && done) owner = lane;  // its work is folded into the owner
-            unsigned helped = 0;               // lanes whose ray a busy helper still works on
-            if (stolen) helped = __reduce_or_sync(kFull, !done && owner != lane ? 1u << owner : 0u);
             const bool free_lane = done && !((helped >> lane) & 1u);
             if (pending && free_lane) {
                 store_hit(p.hits, i, s.hit);
@@ -409,6 +417,7 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
                 unsigned m = donors;
                 for (int k = 0; take && k < rank; ++k) m &= m - 1u;
                 const int src = take ? __ffs(m) - 1 : lane;
+                const int32_t top = sp > 0 ? stack[sp] : kSentinel;  // finished lanes' sp may be -1
                 Ray r;
                 r.org.x = __shfl_sync(kFull, s.ray.org.x, src);
                 r.org.y = __shfl_sync(kFull, s.ray.org.y, src);
@@ -418,7 +427,7 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
                 r.dir.y = __shfl_sync(kFull, s.ray.dir.y, src);
                 r.dir.z = __shfl_sync(kFull, s.ray.dir.z, src);
                 r.tmax = __shfl_sync(kFull, s.hit.t, src);
-                const int32_t entry = __shfl_sync(kFull, stack[sp], src);
+                const int32_t entry = __shfl_sync(kFull, top, src);
                 const int new_owner = __shfl_sync(kFull, owner, src);
                 if (give) --sp;
                 if (take) {
@@ -427,7 +436,7 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
                     sp = 0;
                     owner = new_owner;
                 }
-                stolen = true;
+                helped = __reduce_or_sync(kFull, owner != lane ? 1u << owner : 0u);
             }
             if (node != kSentinel) while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
         }
@@ -497,6 +506,7 @@ struct DynamicFetchWw {
 struct WwSteal {
     static constexpr const char* name = "aila_ww_steal";
     static constexpr bool persistent = false;
+    static constexpr int min_blocks = GROVE_STEAL_MIN_BLOCKS;
     template <bool A>
     static constexpr KernelFn kernel = aila_ww_steal_kernel<A>;
 };

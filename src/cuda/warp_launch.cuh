@@ -162,7 +162,9 @@ TraceLaunch launch_chunked(const TraceArgs& a, MakeParams make) {
         k<<<grid, c.block, 0, a.stream>>>(make(off, n, counter));
         GROVE_CUDA_CHECK_LAUNCH(Tag::name);
     }
-    return {c.block, grid, "", c.blocks_per_sm, c.registers, c.local_bytes, min_blocks_bound};
+    int bound = min_blocks_bound;  // a kernel with its own __launch_bounds__ says so in its tag
+    if constexpr (requires { Tag::min_blocks; }) bound = Tag::min_blocks;
+    return {c.block, grid, "", c.blocks_per_sm, c.registers, c.local_bytes, bound};
 }
 
 }  // namespace grove::cuda::warp
