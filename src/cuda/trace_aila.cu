@@ -373,6 +373,11 @@ __device__ __forceinline__ void steal_merge(RayState& s, int32_t& node, int owne
 #ifndef GROVE_STEAL_MIN_BLOCKS
 #define GROVE_STEAL_MIN_BLOCKS 8
 #endif
+// 1: fold every helped ray's hits into its owner at every pass boundary (measured on the H200,
+// 2026-12-24 06:08: the longest warps grew 5-16%); 0 (default): only when a helper is done.
+#ifndef GROVE_STEAL_MERGE_EVERY
+#define GROVE_STEAL_MERGE_EVERY 0
+#endif
 template <bool AnyHit>
 __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_ww_steal_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
@@ -394,9 +399,30 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
         unsigned helped = 0;  // warp-uniform: a bit for each lane whose ray another lane works on (or has)
         for (;;) {
             if (helped) {
+#if GROVE_STEAL_MERGE_EVERY
                 steal_merge<AnyHit>(s, node, owner, helped);
                 if (node == kSentinel) owner = lane;  // its work is folded into the owner
                 helped = __reduce_or_sync(kFull, owner != lane ? 1u << owner : 0u);  // busy helpers only now
+#else
+                // Merge only the rays a helper has finished for (its lane is then free again);
+                // between merges a helper culls at its owner's t, one shuffle.
+                const bool fin = node == kSentinel && owner != lane;
+                const unsigned merge = __reduce_or_sync(kFull, fin ? 1u << owner : 0u);
+                if (merge) {
+                    steal_merge<AnyHit>(s, node, owner, merge);
+                    if (node == kSentinel) owner = lane;
+                    helped = __reduce_or_sync(kFull, owner != lane ? 1u << owner : 0u);
+                }
+                const float to = __shfl_sync(kFull, s.hit.t, owner);
+                const bool owner_hit = __shfl_sync(kFull, s.hit.prim, owner) >= 0;
+                if (owner != lane && node != kSentinel) {
+                    if (to < s.hit.t) {
+                        s.hit.t = to;  // the owner's hit is nearer: cull at it
+                        s.hit.prim = -1;
+                    }
+                    if (AnyHit && owner_hit) node = kSentinel;  // the ray has a hit
+                }
+#endif
             }
             const bool done = node == kSentinel;
             const bool free_lane = done && !((helped >> lane) & 1u);
