@@ -533,7 +533,7 @@ int main(int argc, char** argv) {
                    "kernel takes longest over (every warp; compare the GPU's warp clocks, wclk)");
     std::string hot_dump;
     app.add_option("--hot-dump", hot_dump,
-                   "with --hot: every warp's costs to this file (batch, ww, steal, steal with shared t)");
+                   "with --hot: every warp's costs to this file (batch, ww, steal, steal with shared t, slowest lane)");
     CLI11_PARSE(app, argc, argv);
     try {
         const Scene s = load_scene(scene);
@@ -622,6 +622,7 @@ int main(int argc, char** argv) {
                 int max_nodes, max_tris;
                 double mean_nodes;
                 double steal = 0, steal_shared = 0;
+                double max_lane = 0;  // the slowest lane's own work (lane_work)
             };
             std::vector<Warp> ws;
             for (size_t base = 0; base + 32 <= ordered.size(); base += 32) {
@@ -630,6 +631,7 @@ int main(int argc, char** argv) {
                 for (int i = 0; i < 32; ++i) {
                     int nl = 0, tt = 0;
                     lanes.push_back(record_stack(b, ordered[base + i], &nl, &tt));
+                    w.max_lane = std::max(w.max_lane, lane_work(lanes.back(), costs));
                     w.max_nodes = std::max(w.max_nodes, nl);
                     w.max_tris = std::max(w.max_tris, tt);
                     w.mean_nodes += nl / 32.0;
@@ -650,10 +652,11 @@ int main(int argc, char** argv) {
                 "%.1f "
                 "(t frozen) / %.1f (t shared); longest warp %.1f -> %.1f / %.1f\n",
                 sum[0] / ws.size(), sum[1] / ws.size(), sum[2] / ws.size(), top[0], top[1], top[2]);
-            if (!hot_dump.empty())  // batch, cost, steal (t frozen), steal (t shared) per warp
+            if (!hot_dump.empty())  // batch, cost, steal (t frozen), steal (t shared), slowest lane per warp
                 if (FILE* f = std::fopen(hot_dump.c_str(), "w")) {
                     for (const Warp& w : ws)
-                        std::fprintf(f, "%zu %.2f %.2f %.2f\n", w.batch, w.cost, w.steal, w.steal_shared);
+                        std::fprintf(f, "%zu %.2f %.2f %.2f %.2f\n", w.batch, w.cost, w.steal, w.steal_shared,
+                                     w.max_lane);
                     std::fclose(f);
                 }
             std::vector<double> c;
