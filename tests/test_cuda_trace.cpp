@@ -68,15 +68,19 @@ void check_all_kernels(const Mesh& m, const BvhView& dbvh, const std::vector<Ray
     Hit* h = host.get(std::max<size_t>(1, rays.size()));
     for (const auto& k : cuda::kernel_names()) {
         SCOPED_TRACE(what + " kernel " + k);
+        // Poisoned first (all-ones bytes: t NaN, prim -1), so a record a kernel never writes fails
+        // (the any-hit pass would otherwise find the closest-hit pass's answers, valid ones).
+        GROVE_CUDA_CHECK(cudaMemset(dh.data(), 0xff, sizeof(Hit) * std::max<int64_t>(1, n)));
         cuda::trace(dbvh, dr.as<Ray>(), dh.as<Hit>(), n, false, k);
         if (n) GROVE_CUDA_CHECK(cudaMemcpy(h, dh.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));
         GROVE_CUDA_CHECK(cudaDeviceSynchronize());
         // FMA contraction on the GPU moves t by a few ulps.
         EXPECT_TRUE(test::same_closest(m, rays.data(), ref.data(), h, n, 2e-5f, 1e-4f));
+        GROVE_CUDA_CHECK(cudaMemset(dh.data(), 0xff, sizeof(Hit) * std::max<int64_t>(1, n)));
         cuda::trace(dbvh, dr.as<Ray>(), dh.as<Hit>(), n, true, k);
         if (n) GROVE_CUDA_CHECK(cudaMemcpy(h, dh.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));
         GROVE_CUDA_CHECK(cudaDeviceSynchronize());
-        EXPECT_TRUE(test::same_occlusion(ref.data(), h, n));
+        EXPECT_TRUE(test::same_any_hit(m, rays.data(), ref.data(), h, n));
     }
 }
 
@@ -226,10 +230,11 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
                 continue;
             }
             for (bool any_hit : {false, true}) {
+                GROVE_CUDA_CHECK(cudaMemset(dh.data(), 0xff, sizeof(Hit) * n));  // unwritten records fail
                 cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, any_hit, k);
                 const std::vector<Hit> got = download<Hit>(dh, n);
                 if (any_hit)
-                    EXPECT_TRUE(test::same_occlusion(ref, got));
+                    EXPECT_TRUE(test::same_any_hit(m, rays.data(), ref.data(), got.data(), n));
                 else
                     EXPECT_TRUE(test::same_closest(m, rays.data(), ref.data(), got.data(), n, 2e-5f, 1e-4f));
             }

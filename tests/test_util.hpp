@@ -201,6 +201,7 @@ inline ::testing::AssertionResult same_closest(const Mesh& m, const Ray* rays, c
     auto bad = [&](int64_t i) {
         const Hit& a = ref[i];
         const Hit& b = got[i];
+        if (std::isnan(b.t)) return true;  // never written (the GPU tests poison the output with NaNs)
         if (a.prim < 0 || b.prim < 0) return a.prim != b.prim;
         if (a.prim == b.prim) return !(std::fabs(a.t - b.t) <= rel_tol * std::max(1.0f, std::fabs(a.t)));
         const float tol = std::max(rel_tol, tie_tol);
@@ -228,6 +229,23 @@ inline ::testing::AssertionResult same_occlusion(const Hit* closest, const Hit* 
     const int64_t count = count_bad(n, first, [&](int64_t i) { return (closest[i].prim >= 0) != (any[i].prim >= 0); });
     if (count == 0) return ::testing::AssertionSuccess();
     return ::testing::AssertionFailure() << count << " of " << n << " rays differ; first: ray " << first;
+}
+// Any hit, checked as a record: hit/miss as the closest-hit result, every record written (no NaN
+// t: the GPU tests poison the output first) and a hit's prim a triangle of the mesh at a t in
+// [tmin, tmax] (which triangle may differ by traversal order; its edge cases are the GPU's own).
+inline ::testing::AssertionResult same_any_hit(const Mesh& m, const Ray* rays, const Hit* closest, const Hit* any,
+                                               int64_t n) {
+    const int64_t tris = static_cast<int64_t>(m.indices.size() / 3);
+    int64_t first = -1;
+    const int64_t count = count_bad(n, first, [&](int64_t i) {
+        const Hit& b = any[i];
+        if (std::isnan(b.t) || (closest[i].prim >= 0) != (b.prim >= 0)) return true;
+        return b.prim >= 0 && (b.prim >= tris || !(b.t >= rays[i].tmin && b.t <= rays[i].tmax));
+    });
+    if (count == 0) return ::testing::AssertionSuccess();
+    return ::testing::AssertionFailure() << count << " of " << n << " rays differ; first: ray " << first
+                                         << ": closest prim " << closest[first].prim << ", any (t=" << any[first].t
+                                         << ", prim=" << any[first].prim << ")";
 }
 inline ::testing::AssertionResult same_occlusion(const std::vector<Hit>& closest, const std::vector<Hit>& any) {
     if (closest.size() != any.size()) return ::testing::AssertionFailure() << "hit counts differ";

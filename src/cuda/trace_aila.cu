@@ -430,7 +430,9 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
                 store_hit(p.hits, i, s.hit);
                 pending = false;
             }
-            if (!__any_sync(kFull, !done)) break;
+            // A lane still pending waits for helpers: busy ones, or ones done since the merge (a
+            // helper stopped by its owner's any hit), which the next boundary folds in.
+            if (!__any_sync(kFull, !done || pending)) break;
             const unsigned donors = __ballot_sync(kFull, !done && sp > 0);
             const unsigned takers = __ballot_sync(kFull, free_lane);
             if (donors && takers) {
