@@ -57,6 +57,12 @@ struct PinnedHits {
     }
 };
 
+// Fills a hit buffer with all-ones bytes (t NaN, prim -1) before a trace, so that a record the
+// kernel never writes fails the checks.
+void poison_hits(cuda::DeviceBuffer& hits, int64_t n) {
+    GROVE_CUDA_CHECK(cudaMemset(hits.data(), 0xff, sizeof(Hit) * std::max<int64_t>(1, n)));
+}
+
 // Runs every kernel on the rays; closest hits against `ref` (CPU), any hits against it too.
 void check_all_kernels(const Mesh& m, const BvhView& dbvh, const std::vector<Ray>& rays, const std::vector<Hit>& ref,
                        const std::string& what) {
@@ -68,15 +74,14 @@ void check_all_kernels(const Mesh& m, const BvhView& dbvh, const std::vector<Ray
     Hit* h = host.get(std::max<size_t>(1, rays.size()));
     for (const auto& k : cuda::kernel_names()) {
         SCOPED_TRACE(what + " kernel " + k);
-        // Poisoned first (all-ones bytes: t NaN, prim -1), so a record a kernel never writes fails
-        // (the any-hit pass would otherwise find the closest-hit pass's answers, valid ones).
-        GROVE_CUDA_CHECK(cudaMemset(dh.data(), 0xff, sizeof(Hit) * std::max<int64_t>(1, n)));
+        // Poisoned first: the any-hit pass would otherwise find the closest-hit pass's answers, valid ones.
+        poison_hits(dh, n);
         cuda::trace(dbvh, dr.as<Ray>(), dh.as<Hit>(), n, false, k);
         if (n) GROVE_CUDA_CHECK(cudaMemcpy(h, dh.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));
         GROVE_CUDA_CHECK(cudaDeviceSynchronize());
         // FMA contraction on the GPU moves t by a few ulps.
         EXPECT_TRUE(test::same_closest(m, rays.data(), ref.data(), h, n, 2e-5f, 1e-4f));
-        GROVE_CUDA_CHECK(cudaMemset(dh.data(), 0xff, sizeof(Hit) * std::max<int64_t>(1, n)));
+        poison_hits(dh, n);
         cuda::trace(dbvh, dr.as<Ray>(), dh.as<Hit>(), n, true, k);
         if (n) GROVE_CUDA_CHECK(cudaMemcpy(h, dh.data(), sizeof(Hit) * n, cudaMemcpyDeviceToHost));
         GROVE_CUDA_CHECK(cudaDeviceSynchronize());
@@ -230,7 +235,7 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
                 continue;
             }
             for (bool any_hit : {false, true}) {
-                GROVE_CUDA_CHECK(cudaMemset(dh.data(), 0xff, sizeof(Hit) * n));  // unwritten records fail
+                poison_hits(dh, n);
                 cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), n, any_hit, k);
                 const std::vector<Hit> got = download<Hit>(dh, n);
                 if (any_hit)

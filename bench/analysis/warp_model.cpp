@@ -440,12 +440,11 @@ double cost_stream(const HostBvh& b, const BacktrackKeys& keys, const Ray* rays,
 }
 
 // One warp of 32 rays through the while-while stack kernel where, at each outer iteration,
-// lanes whose ray is done take a stack entry of a busy lane (the next it would pop, as
-// aila_ww_steal; oldest: the bottom one instead): its ray, its subtree, its current t (share_t:
-// each ray's lanes then cull at their least t at every outer iteration, as aila_ww_steal).
-// Returns the cost; `steals` counts the entries taken.
-double cost_ww_steal(const HostBvh& b, const Ray* rays, bool share_t, bool oldest, const Costs& k, double steal_cost,
-                     int* steals = nullptr) {
+// lanes whose ray is done take the next stack entry of a busy lane (as aila_ww_steal): its ray,
+// its subtree, its current t (share_t: each ray's lanes then cull at their least t at every
+// outer iteration, as aila_ww_steal). Returns the SIMT cost, which on the GPU overprices the
+// long warps (docs/results/README.md, "aila_ww_steal").
+double cost_ww_steal(const HostBvh& b, const Ray* rays, bool share_t, const Costs& k, double steal_cost) {
     std::vector<StackLane> lane(32);
     std::vector<int> owner(32);
     for (int i = 0; i < 32; ++i) lane[i].init(b, rays[i]), owner[i] = i;
@@ -469,17 +468,11 @@ double cost_ww_steal(const HostBvh& b, const Ray* rays, bool share_t, bool oldes
             const float t = d.hit.t;
             h.init(b, d.ray);
             h.hit.t = t;
-            if (oldest) {
-                h.node = d.stack.front();
-                d.stack.erase(d.stack.begin());
-            } else {
-                h.node = d.stack.back();
-                d.stack.pop_back();
-            }
+            h.node = d.stack.back();
+            d.stack.pop_back();
             owner[idle[j]] = owner[donors[j]];
         }
         if (m) cost += steal_cost;
-        if (steals) *steals += m;
         for (;;) {
             double back = -1;
             for (int i = 0; i < 32; ++i) {
@@ -637,8 +630,8 @@ int main(int argc, char** argv) {
                     w.mean_nodes += nl / 32.0;
                 }
                 w.cost = cost_while_while(lanes, costs);
-                w.steal = cost_ww_steal(b, &ordered[base], false, false, costs, 2.0);
-                w.steal_shared = cost_ww_steal(b, &ordered[base], true, false, costs, 2.0);
+                w.steal = cost_ww_steal(b, &ordered[base], false, costs, 2.0);
+                w.steal_shared = cost_ww_steal(b, &ordered[base], true, costs, 2.0);
                 ws.push_back(w);
             }
             double sum[3] = {0, 0, 0}, top[3] = {0, 0, 0};

@@ -373,11 +373,11 @@ __device__ __forceinline__ void steal_merge(RayState& s, int32_t& node, int owne
 #ifndef GROVE_STEAL_MIN_BLOCKS
 #define GROVE_STEAL_MIN_BLOCKS 8
 #endif
-// 1: fold every helped ray's hits into its owner at every pass boundary (measured on the H200,
-// 2026-12-24 06:08: the longest warps grew 5-16%); 0 (default): only when a helper is done.
-#ifndef GROVE_STEAL_MERGE_EVERY
-#define GROVE_STEAL_MERGE_EVERY 0
-#endif
+// A bit for each lane whose ray another lane works on (or holds results for). All 32 lanes call it.
+__device__ __forceinline__ unsigned helped_owners(int owner) {
+    return __reduce_or_sync(kFull, owner != lane_id() ? 1u << owner : 0u);
+}
+
 template <bool AnyHit>
 __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_ww_steal_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
@@ -399,19 +399,15 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
         unsigned helped = 0;  // warp-uniform: a bit for each lane whose ray another lane works on (or has)
         for (;;) {
             if (helped) {
-#if GROVE_STEAL_MERGE_EVERY
-                steal_merge<AnyHit>(s, node, owner, helped);
-                if (node == kSentinel) owner = lane;  // its work is folded into the owner
-                helped = __reduce_or_sync(kFull, owner != lane ? 1u << owner : 0u);  // busy helpers only now
-#else
-                // Merge only the rays a helper has finished for (its lane is then free again);
-                // between merges a helper culls at its owner's t, one shuffle.
+                // Merge only the rays a helper has finished for (its lane is then free again;
+                // merging every helped ray at every boundary, commit 5ecf0e9, made the longest
+                // warps longer); between merges a helper culls at its owner's t, one shuffle.
                 const bool fin = node == kSentinel && owner != lane;
                 const unsigned merge = __reduce_or_sync(kFull, fin ? 1u << owner : 0u);
                 if (merge) {
                     steal_merge<AnyHit>(s, node, owner, merge);
-                    if (node == kSentinel) owner = lane;
-                    helped = __reduce_or_sync(kFull, owner != lane ? 1u << owner : 0u);
+                    if (node == kSentinel) owner = lane;  // its work is folded into the owner
+                    helped = helped_owners(owner);
                 }
                 const float to = __shfl_sync(kFull, s.hit.t, owner);
                 const bool owner_hit = __shfl_sync(kFull, s.hit.prim, owner) >= 0;
@@ -422,7 +418,6 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
                     }
                     if (AnyHit && owner_hit) node = kSentinel;  // the ray has a hit
                 }
-#endif
             }
             const bool done = node == kSentinel;
             const bool free_lane = done && !((helped >> lane) & 1u);
@@ -464,7 +459,7 @@ __global__ void __launch_bounds__(warp::max_block, GROVE_STEAL_MIN_BLOCKS) aila_
                     sp = 0;
                     owner = new_owner;
                 }
-                helped = __reduce_or_sync(kFull, owner != lane ? 1u << owner : 0u);
+                helped = helped_owners(owner);
             }
             if (node != kSentinel) while_while_pass<AnyHit>(node, stack, sp, ln, lt, s);
         }
