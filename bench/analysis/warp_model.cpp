@@ -645,13 +645,13 @@ int main(int argc, char** argv) {
                 "%.1f "
                 "(t frozen) / %.1f (t shared); longest warp %.1f -> %.1f / %.1f\n",
                 sum[0] / ws.size(), sum[1] / ws.size(), sum[2] / ws.size(), top[0], top[1], top[2]);
-            if (!hot_dump.empty())  // batch, cost, steal (t frozen), steal (t shared), slowest lane per warp
-                if (FILE* f = std::fopen(hot_dump.c_str(), "w")) {
-                    for (const Warp& w : ws)
-                        std::fprintf(f, "%zu %.2f %.2f %.2f %.2f\n", w.batch, w.cost, w.steal, w.steal_shared,
-                                     w.max_lane);
-                    std::fclose(f);
-                }
+            if (!hot_dump.empty()) {  // batch, cost, steal (t frozen), steal (t shared), slowest lane per warp
+                FILE* f = std::fopen(hot_dump.c_str(), "w");
+                if (!f) throw Error("--hot-dump: cannot write " + hot_dump);
+                for (const Warp& w : ws)
+                    std::fprintf(f, "%zu %.2f %.2f %.2f %.2f\n", w.batch, w.cost, w.steal, w.steal_shared, w.max_lane);
+                if (std::fclose(f) != 0) throw Error("--hot-dump: cannot write " + hot_dump);
+            }
             std::vector<double> c;
             for (const Warp& w : ws) c.push_back(w.cost);
             std::sort(c.begin(), c.end());
@@ -675,6 +675,7 @@ int main(int argc, char** argv) {
                 }
                 char at[32];
                 std::snprintf(at, sizeof at, "%d,%d", px, py);
+                if (order == "sorted") std::snprintf(at, sizeof at, "-");  // sorted rays are no pixel block
                 std::printf("%8zu %10s %10.1f %10d %10d %10.1f %10.1f %10.1f\n", w.batch, at, w.cost, w.max_nodes,
                             w.max_tris, w.mean_nodes, w.steal, w.steal_shared);
             }
