@@ -152,7 +152,9 @@ TEST(CudaTrace, CwbvhNeedsTheAttachedTree) {
         const uint64_t key = binder_key_of(hb.nodes.data(), static_cast<int32_t>(hb.nodes.size()), i);
         if (key == 0) continue;
         ++keyed;
-        ASSERT_EQ(binder_find(dk, key), i) << i;
+        if (key > 1) ASSERT_EQ(binder_find(dk, key), i) << i;  // under its parent's key
+        for (int s = 0; s < 2; ++s)  // the node's own slot holds its children, leaves included
+            if (!(key >> 63)) ASSERT_EQ(binder_find(dk, 2 * key + s), hb.nodes[i].child[s]) << i;
     }
     EXPECT_EQ(used, keyed);
     EXPECT_EQ(keyed, static_cast<int64_t>(hb.nodes.size()));  // the baseline build uses every node

@@ -850,7 +850,8 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
 }
 
 // Binder & Keller's table: every inner node under its path key (the root 1, child slot s of key
-// k at 2k + s), at most half the slots used, and a leaf's key not found.
+// k at 2k + s), holding its children, so that every reference but the root's is found by its own
+// key (leaves too); at most half the slots used; the root's key and keys below a leaf not found.
 TEST(Traverse, BacktrackKeysFindEveryNode) {
     BuildConfig sah;
     sah.builder = Builder::sah;
@@ -864,18 +865,22 @@ TEST(Traverse, BacktrackKeysFindEveryNode) {
         const BacktrackKeys t = h.view();
         ASSERT_GE(h.slots.size(), 2 * b.nodes.size());
         ASSERT_EQ(h.slots.size() & (h.slots.size() - 1), 0u);
+        EXPECT_EQ(binder_find(t, 1), done_ref);  // the root is nobody's child
         std::vector<std::pair<int32_t, uint64_t>> stack{{0, 1}};
         size_t found = 0;
         while (!stack.empty()) {
             const auto [node, key] = stack.back();
             stack.pop_back();
-            ASSERT_EQ(binder_find(t, key), node) << "key " << key;
+            if (key > 1) ASSERT_EQ(binder_find(t, key), node) << "key " << key;
             ++found;
             for (int s = 0; s < 2; ++s) {
-                if (!is_leaf_ref(b.nodes[node].child[s]))
-                    stack.push_back({b.nodes[node].child[s], 2 * key + s});
-                else if (!(key >> 63)) {
-                    EXPECT_EQ(binder_find(t, 2 * key + s), -1);  // a leaf's key: no node
+                const int32_t c = b.nodes[node].child[s];
+                if (!is_leaf_ref(c)) {
+                    stack.push_back({c, 2 * key + s});
+                } else if (!(key >> 62)) {  // the leaf's key and those below it fit in 64 bits
+                    ASSERT_EQ(binder_find(t, 2 * key + s), c) << "leaf key " << 2 * key + s;
+                    EXPECT_EQ(binder_find(t, 4 * key + 2 * s), done_ref);  // below a leaf: nothing
+                    EXPECT_EQ(binder_find(t, 4 * key + 2 * s + 1), done_ref);
                 }
             }
         }
@@ -914,8 +919,8 @@ void check_binder_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>&
     // The Aila-step form (leaves as path nodes; a table-found child through its parent's key).
     if (binder_aila_edges_needed(b.depth) > binder_max_edges) return;
     for (size_t i = 0; i < rays.size(); ++i) {
-        got[i] = trace_stackless_binder_aila<false, Cached>(keys.view(), b.nodes.data(), ln, lt, rays[i]);
-        any[i] = trace_stackless_binder_aila<true, Cached>(keys.view(), b.nodes.data(), ln, lt, rays[i]);
+        got[i] = trace_stackless_binder_aila<false, Cached>(keys.view(), ln, lt, rays[i]);
+        any[i] = trace_stackless_binder_aila<true, Cached>(keys.view(), ln, lt, rays[i]);
     }
     EXPECT_TRUE(test::same_closest(m, rays, ref, got)) << "stackless_binder_aila";
     EXPECT_TRUE(test::same_occlusion(ref, any)) << "stackless_binder_aila";

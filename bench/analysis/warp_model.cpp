@@ -181,7 +181,7 @@ Steps record_binder(const HostBvh& b, const BacktrackKeys& keys, const Ray& ray)
 
 // The same state in Aila & Laine's step (stackless_binder_aila): leaves are path nodes, so a
 // step that enters a leaf carries that leaf's triangles and the backtrack after it (and any
-// leaves that backtrack reaches); a table backtrack costs its probes and the child-link load.
+// leaves that backtrack reaches); a table backtrack costs its probes (a slot holds the children).
 template <int Cached>
 Steps record_binder_aila(const HostBvh& b, const BacktrackKeys& keys, const Ray& ray) {
     Steps out;
@@ -193,9 +193,9 @@ Steps record_binder_aila(const HostBvh& b, const BacktrackKeys& keys, const Ray&
     const DirectTriLoader lt{b.tris.data()};
     auto backtrack = [&](Step& st) {
         int probes = 0;
-        binder_aila_backtrack<false>(c, keys, b.nodes.data(), hit.t, &probes);
+        binder_aila_backtrack<false>(c, keys, hit.t, &probes);
         st.back = true;
-        st.back_loads += probes ? probes + 1 : 0;
+        st.back_loads += probes;
     };
     while (c.node != done_ref) {
         Step st;

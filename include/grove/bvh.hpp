@@ -123,12 +123,13 @@ struct Bvh4View {
 // `wide` is the tree's 8-wide collapse when one is attached (attach_cwbvh), else empty; only
 // the cwbvh kernels read it.
 // Binder & Keller 2016's backtracking table (stackless_binder kernels): each inner node's path
-// key (the root 1; child slot s of the node with key k: 2k + s) and its index, in an
-// open-addressing table of 2^(64 - shift) slots (build_backtrack_keys).
+// key (the root 1; child slot s of the node with key k: 2k + s) and its two child references,
+// in an open-addressing table of 2^(64 - shift) slots (build_backtrack_keys). Keeping the
+// children rather than the node's index makes a backtrack to a pending child one probe, with
+// no child-link load after it.
 struct BkSlot {
     uint64_t key = 0;  // 0: empty
-    int32_t node = -1;
-    int32_t unused = 0;
+    int32_t child[2] = {0, 0};
 };
 struct BacktrackKeys {
     const BkSlot* slots = nullptr;

@@ -241,7 +241,7 @@ GROVE_HD void trace_packet_binder(Warp& w, const BacktrackKeys& keys, const Node
                 continue;
             }
             node = binder_find(keys, key);
-            if (node < 0) return;  // a table without the key (the tests catch it): end, not hang
+            if (!is_inner_ref(node)) return;  // a table without the key (the tests catch it): end, not hang
             break;
         }
     }

@@ -56,25 +56,29 @@ GROVE_HD BkSlot load_bk_slot(const BkSlot* p) {
     const uint4 v = __ldg(reinterpret_cast<const uint4*>(p));
     BkSlot s;
     s.key = (static_cast<uint64_t>(v.y) << 32) | v.x;
-    s.node = static_cast<int32_t>(v.z);
+    s.child[0] = static_cast<int32_t>(v.z);
+    s.child[1] = static_cast<int32_t>(v.w);
     return s;
 #else
     return *p;
 #endif
 }
 
-// The node with this key, or -1 when the table lacks it (then the ray ends: a wrong table,
+// The reference (inner node or leaf) with this path key, found under its parent's key; done_ref
+// for the root's key, or when the table lacks the parent (then the ray ends: a wrong table,
 // which the tests would catch, must not hang a kernel). `loads` counts the slots read (the
 // warp model's; null in the kernels).
 GROVE_HD int32_t binder_find(const BacktrackKeys& t, uint64_t key, int* loads = nullptr) {
-    uint32_t i = binder_slot_of(key, t.shift);
+    const uint64_t parent = key >> 1;
+    if (parent == 0) return done_ref;
+    uint32_t i = binder_slot_of(parent, t.shift);
     for (uint32_t probes = 0; probes <= t.mask; ++probes, i = (i + 1) & t.mask) {
         if (loads) ++*loads;
         const BkSlot s = load_bk_slot(t.slots + i);
-        if (s.key == key) return s.node;
-        if (s.key == 0) return -1;
+        if (s.key == parent) return s.child[key & 1u];
+        if (s.key == 0) return done_ref;
     }
-    return -1;
+    return done_ref;
 }
 
 // Inner node i's path key, climbing its parent links to the root. 0 when the climb takes more
@@ -95,10 +99,10 @@ GROVE_HD uint64_t binder_key_of(const BvhNode* nodes, int32_t node_count, int32_
     return 0;
 }
 
-// Inserts one node's key (one per element, any number at once: a CAS claims each slot). The
-// table is at most half full, so a free slot is near. Returns false for key 0 or a key that is
-// already there (two nodes on one path: a broken tree).
-GROVE_HD bool binder_insert(BkSlot* slots, uint32_t mask, int32_t shift, uint64_t key, int32_t node) {
+// Inserts one inner node's key and child references (one per element, any number at once: a
+// CAS claims each slot). The table is at most half full, so a free slot is near. Returns false
+// for key 0 or a key that is already there (two nodes on one path: a broken tree).
+GROVE_HD bool binder_insert(BkSlot* slots, uint32_t mask, int32_t shift, uint64_t key, int32_t child0, int32_t child1) {
     if (key == 0) return false;
     uint32_t i = binder_slot_of(key, shift);
     for (uint32_t probes = 0; probes <= mask; ++probes, i = (i + 1) & mask) {
@@ -112,7 +116,8 @@ GROVE_HD bool binder_insert(BkSlot* slots, uint32_t mask, int32_t shift, uint64_
         uint64_t expected = 0;
         if (k.compare_exchange_strong(expected, key, std::memory_order_relaxed)) {
 #endif
-            slots[i].node = node;  // read only after the build completes
+            slots[i].child[0] = child0;  // read only after the build completes
+            slots[i].child[1] = child1;
             return true;
         }
         if (expected == key) return false;
@@ -134,7 +139,7 @@ GROVE_HD bool binder_key_step(const BvhNode* nodes, int32_t node_count, BkSlot* 
         if (is_leaf_ref(c)) continue;
         if (c <= 0 || c >= node_count || nodes[c].parent < 0 || parent_index(nodes[c].parent) != i) return false;
     }
-    return binder_insert(slots, mask, shift, key, i);
+    return binder_insert(slots, mask, shift, key, nodes[i].child[0], nodes[i].child[1]);
 }
 
 // The table's size for a tree: a power of two at least twice the node count.
@@ -198,7 +203,7 @@ GROVE_HD bool binder_backtrack(BinderCursor<Cached>& c, const BacktrackKeys& key
             return true;
         }
         c.node = binder_find(keys, c.key, loads);
-        return c.node >= 0;
+        return is_inner_ref(c.node);  // a pending node here is inner; anything else: a wrong table
     }
 }
 
@@ -239,7 +244,7 @@ GROVE_HD Hit trace_stackless_binder_ww(const BacktrackKeys& keys, const NodeLoad
 // leaf is a node of the path like an inner one, as in Aila's loop (inner steps until the node
 // is a leaf, then leaves until it is inner): a step pushes one bit and one key slot and flags
 // the farther hit child, leaf or inner. A backtrack past the flag cache finds the pending child
-// through its parent's key: one table probe and one child-link load. The edge into a leaf
+// under its parent's key: one table probe, which holds the child's reference. The edge into a leaf
 // takes a key slot too, so trees of up to 64 levels.
 
 // Edges on a path of a tree of `depth` levels (root 1, leaves counted), leaf edges included.
@@ -248,15 +253,6 @@ inline void check_binder_aila_depth(int32_t depth, const char* who) {
     if (binder_aila_edges_needed(depth) > binder_max_edges)
         throw Error("BVH depth " + std::to_string(depth) + " exceeds " + who + "'s limit of " +
                     std::to_string(binder_max_edges + 1) + " (64-bit path keys); use stackless_afra");
-}
-
-GROVE_HD int32_t load_child_link(const BvhNode* nodes, int32_t i, int slot) {
-#if GROVE_ON_DEVICE
-    const int2 c = __ldg(reinterpret_cast<const int2*>(&nodes[i].child[0]));
-    return slot ? c.y : c.x;
-#else
-    return nodes[i].child[slot];
-#endif
 }
 
 // A pending child reference (inner or leaf). The root is never a child, so 0 marks an empty
@@ -313,8 +309,8 @@ GROVE_HD bool binder_aila_step(BinderRefCursor<Cached>& c, const NodeLoader& loa
 // left, or when the table lacks a key (a wrong table must not hang a kernel). `loads` counts
 // the table slots read (the warp model's; null in the kernels).
 template <bool AnyHit, int Cached>
-GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, const BvhNode* nodes,
-                                    float hit_t, int* loads = nullptr) {
+GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, float hit_t,
+                                    int* loads = nullptr) {
     // The common case first, outside the loop (ptxas then keeps it free of the loop's register
     // moves: about 35 SASS instead of 50): the newest flag is cached and not culled.
     if (Cached > 0 && c.flag[0].node != 0) {
@@ -340,8 +336,7 @@ GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackK
             c.node = f.node;
             return;
         }
-        const int32_t parent = binder_find(keys, c.key >> 1, loads);
-        c.node = parent >= 0 ? load_child_link(nodes, parent, static_cast<int>(c.key & 1u)) : done_ref;
+        c.node = binder_find(keys, c.key, loads);
         return;
     }
 }
@@ -349,18 +344,17 @@ GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackK
 // One pass: inner steps until the node is a leaf (or done), then leaves until it is inner (or
 // done). The ray is done when c.node is done_ref.
 template <bool AnyHit, int Cached, class NodeLoader, class TriLoader>
-GROVE_HD void binder_aila_pass(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, const BvhNode* nodes,
-                               const NodeLoader& load_node, const TriLoader& load_tri, const Ray& ray,
-                               const RayBoxPre& bpre, const RayTriPre& tpre, Hit& hit) {
+GROVE_HD void binder_aila_pass(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, const NodeLoader& load_node,
+                               const TriLoader& load_tri, const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre,
+                               Hit& hit) {
     while (is_inner_ref(c.node))
-        if (!binder_aila_step(c, load_node, bpre, ray.tmin, hit.t))
-            binder_aila_backtrack<AnyHit>(c, keys, nodes, hit.t);
+        if (!binder_aila_step(c, load_node, bpre, ray.tmin, hit.t)) binder_aila_backtrack<AnyHit>(c, keys, hit.t);
     while (c.node < 0) {
         if (intersect_leaf<AnyHit>(c.node, load_tri, ray, tpre, hit) && AnyHit) {
             c.node = done_ref;
             return;
         }
-        binder_aila_backtrack<AnyHit>(c, keys, nodes, hit.t);
+        binder_aila_backtrack<AnyHit>(c, keys, hit.t);
     }
 }
 
@@ -373,13 +367,13 @@ GROVE_HD void binder_aila_pass(BinderRefCursor<Cached>& c, const BacktrackKeys& 
 constexpr int binder_aila_cached = GROVE_BINDER_AILA_CACHE;
 
 template <bool AnyHit, int Cached = binder_aila_cached, class NodeLoader, class TriLoader>
-GROVE_HD Hit trace_stackless_binder_aila(const BacktrackKeys& keys, const BvhNode* nodes, const NodeLoader& load_node,
+GROVE_HD Hit trace_stackless_binder_aila(const BacktrackKeys& keys, const NodeLoader& load_node,
                                          const TriLoader& load_tri, Ray ray) {
     const RayBoxPre bpre = make_ray_box_pre(ray);
     const RayTriPre tpre = make_ray_tri_pre(ray);
     Hit hit = miss_hit(ray);
     BinderRefCursor<Cached> c;
-    while (c.node != done_ref) binder_aila_pass<AnyHit>(c, keys, nodes, load_node, load_tri, ray, bpre, tpre, hit);
+    while (c.node != done_ref) binder_aila_pass<AnyHit>(c, keys, load_node, load_tri, ray, bpre, tpre, hit);
     return hit;
 }
 

@@ -116,8 +116,8 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
         cpu::for_each_index(
             n,
             [&](int64_t i) {
-                hits[i] = any_hit ? trace_stackless_binder_aila<true>(keys, bvh.nodes, ln, lt, rays[i])
-                                  : trace_stackless_binder_aila<false>(keys, bvh.nodes, ln, lt, rays[i]);
+                hits[i] = any_hit ? trace_stackless_binder_aila<true>(keys, ln, lt, rays[i])
+                                  : trace_stackless_binder_aila<false>(keys, ln, lt, rays[i]);
             },
             256);
         return;

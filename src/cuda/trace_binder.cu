@@ -61,8 +61,7 @@ __global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached 
     const int stride = gridDim.x * blockDim.x;
     for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
         store_hit(p.hits, i,
-                  trace_stackless_binder_aila<AnyHit, binder_aila_cached>(p.bvh.keys, p.bvh.nodes, ln, lt,
-                                                                          load_ray(p.rays, i)));
+                  trace_stackless_binder_aila<AnyHit, binder_aila_cached>(p.bvh.keys, ln, lt, load_ray(p.rays, i)));
 }
 
 // The same with dynamic fetch (as aila_dynamic_fetch_ww): one while-while pass per lane per
@@ -82,7 +81,7 @@ __global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_k
             c = BinderRefCursor<binder_aila_cached>{};
         }
         if (!__any_sync(kFull, ray_index >= 0)) break;
-        if (ray_index >= 0) binder_aila_pass<AnyHit>(c, p.bvh.keys, p.bvh.nodes, ln, lt, r.ray, r.bpre, r.tpre, r.hit);
+        if (ray_index >= 0) binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, r.ray, r.bpre, r.tpre, r.hit);
         if (ray_index >= 0 && c.node == done_ref) {
             store_hit(p.hits, ray_index, r.hit);
             ray_index = -1;
