@@ -57,6 +57,10 @@ inline bool uses_backtrack_keys(CpuKernel k) {
            k == CpuKernel::stackless_binder_aila;
 }
 CpuKernel parse_cpu_kernel(const std::string& s);
+// What an empty kernel name picks on the CPU (Accel, Python, the CLI): the 4-wide tree's stack
+// kernel, 1.25-1.47x `stack` on two threads (conference, sponza_crytek; every ray type). The
+// raw trace_cpu keeps `stack` as its default: it would collapse the tree on every call.
+constexpr CpuKernel default_cpu_kernel = CpuKernel::stack_bvh4;
 
 // Traces n rays. Closest hit: the nearest t in [tmin, tmax]; any hit: some hit in that range
 // (prim >= 0), not necessarily the nearest. Misses have prim = -1 and t = tmax. stack_bvh4

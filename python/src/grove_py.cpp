@@ -650,7 +650,7 @@ void trace_host(const PyBvh& b, const Ray* rays, Hit* hits, int64_t n, bool any_
         trace_brute_force(b.mesh->mesh.view(), rays, hits, n, any_hit);
         return;
     }
-    const CpuKernel k = kernel.empty() ? CpuKernel::stack : parse_cpu_kernel(kernel);
+    const CpuKernel k = kernel.empty() ? default_cpu_kernel : parse_cpu_kernel(kernel);
     if (k == CpuKernel::stack_bvh4) {
         trace_cpu_bvh4(b.bvh4(), b.host.tris.data(), rays, hits, n, any_hit);
         return;

@@ -152,7 +152,7 @@ def test_bvh_properties(scene, kwargs):
 
 
 def test_kernel_names():
-    assert grove.kernel_names("cpu")[0] == "stack"
+    assert grove.kernel_names("cpu")[0] == "stack_bvh4"
     assert "stackless_hapala" in grove.kernel_names()
     if grove.built_with_cuda():
         assert grove.kernel_names("cuda")

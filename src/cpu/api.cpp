@@ -24,9 +24,16 @@ Device default_device() { return cuda_available() ? Device::cuda : Device::cpu; 
 
 std::vector<std::string> kernel_names(Device d) {
     if (d == Device::cuda) return cuda_kernel_names();
-    return {
-        "stack",        "stackless_hapala",     "stackless_afra", "stackless_binder",        "stack_bvh4",
-        "ylitie_cwbvh", "ylitie_cwbvh_nearest", "gunther_packet", "stackless_binder_packet", "stackless_binder_aila"};
+    return {"stack_bvh4",
+            "stack",
+            "stackless_hapala",
+            "stackless_afra",
+            "stackless_binder",
+            "ylitie_cwbvh",
+            "ylitie_cwbvh_nearest",
+            "gunther_packet",
+            "stackless_binder_packet",
+            "stackless_binder_aila"};
 }
 
 namespace {
@@ -41,7 +48,7 @@ struct CpuAccel final : Accel::Impl {
     mutable HostBacktrackKeys keys;  // built on first use of stackless_binder
     HostBvh host_bvh() const override { return bvh; }
     void trace(const Ray* rays, Hit* hits, int64_t n, bool any_hit, const std::string& kernel) const override {
-        const CpuKernel k = kernel.empty() ? CpuKernel::stack : parse_cpu_kernel(kernel);
+        const CpuKernel k = kernel.empty() ? default_cpu_kernel : parse_cpu_kernel(kernel);
         if (k == CpuKernel::stack_bvh4) {
             std::call_once(bvh4_once, [&] { bvh4 = collapse_bvh4(bvh.view()); });
             trace_cpu_bvh4(bvh4, bvh.tris.data(), rays, hits, n, any_hit);
