@@ -168,7 +168,7 @@ struct BuildConfig {
     int max_leaf_size = 4;    // 1..15
     int sah_bins = 16;        // binned SAH and SBVH object splits
     float sbvh_alpha = 1e-5f; // SBVH: spatial splits where object-split children overlap by more than this x root area
-    float sbvh_budget = 1.0f; // SBVH: at most (1 + budget) x the triangles as references
+    float sbvh_budget = 3.0f;  // SBVH: at most (1 + budget) x the triangles as references
     int ploc_radius = 16;     // PLOC, H-PLOC: nearest-neighbour window, clusters on either side (1..256; H-PLOC <= 31)
     int block_count = 0;      // GPU grid size for the scaling study; 0 = fill the device
 };

@@ -246,7 +246,7 @@ def load(spec=""):
 
 
 def build(mesh, builder="lbvh", device="auto", leaf_size=4, variant="baseline", morton_bits=30,
-          sah_bins=16, *, ploc_radius=16, sbvh_alpha=1e-5, sbvh_budget=1.0):
+          sah_bins=16, *, ploc_radius=16, sbvh_alpha=1e-5, sbvh_budget=3.0):
     """Builds a BVH over a Mesh (or a Scene's mesh).
 
     builder: "lbvh" (Karras 2012, on the CPU or the GPU), "ploc" (Meister & Bittner 2018's
