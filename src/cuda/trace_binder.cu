@@ -53,8 +53,13 @@ __global__ void GROVE_TRACE_BOUNDS stackless_binder_kernel(KParams p) {
 // reload two or three of the ray's reciprocals from local memory every step; these bounds
 // give 64 registers (closest hit, 2 or 3 flags) and 72 (the others), none spilled. GROVE_TRACE_MIN_BLOCKS (the
 // occupancy sweep) does not apply to these two.
+// GROVE_BINDER_AILA_MIN_BLOCKS=9 (the device variant bam9): the closest-hit kernel at 56
+// registers, the while-while stack kernel's 9 blocks per SM (44-64 bytes spilled).
+#ifndef GROVE_BINDER_AILA_MIN_BLOCKS
+#define GROVE_BINDER_AILA_MIN_BLOCKS 8
+#endif
 template <bool AnyHit>
-__global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached > 3 ? 7 : 8)
+__global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached > 3 ? 7 : GROVE_BINDER_AILA_MIN_BLOCKS)
     stackless_binder_aila_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
@@ -65,7 +70,11 @@ __global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached 
 }
 
 // The same with dynamic fetch (as aila_dynamic_fetch_ww): one while-while pass per lane per
-// round, then the warp votes on a refill at the loop head (warp-uniform).
+// round, then the warp votes on a refill at the loop head (warp-uniform), once fewer than
+// GROVE_BINDER_FETCH_THRESHOLD lanes hold a ray (default: Aila's 20, as the stack kernels).
+#ifndef GROVE_BINDER_FETCH_THRESHOLD
+#define GROVE_BINDER_FETCH_THRESHOLD kFetchThreshold
+#endif
 template <bool AnyHit>
 __global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
@@ -76,7 +85,7 @@ __global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_k
     int ray_index = -1;      // the lane's ray, -1 = none
     bool exhausted = false;  // warp-uniform: the counter has passed n
     for (;;) {
-        if (warp::refill_below(p.counter, p.n, kFetchThreshold, ray_index, exhausted)) {
+        if (warp::refill_below(p.counter, p.n, GROVE_BINDER_FETCH_THRESHOLD, ray_index, exhausted)) {
             init_ray(r, load_ray(p.rays, ray_index));
             c = BinderRefCursor<binder_aila_cached>{};
         }
