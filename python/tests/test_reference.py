@@ -138,7 +138,7 @@ def test_random_trees_are_valid(mesh, cfg):
     refs = sum(k * c for k, c in enumerate(st_["leaf_size_histogram"]))
     assert refs == bvh.reference_count
     if cfg["builder"] == "sbvh":  # spatial splits: a triangle may be in several leaves
-        assert len(mesh[1]) <= refs <= 2 * len(mesh[1])
+        assert len(mesh[1]) <= refs <= (1 + bvh.config["sbvh_budget"]) * len(mesh[1])  # the cap
     else:
         assert refs == len(mesh[1])
 
