@@ -790,9 +790,9 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
         // (the GPU's deep-tree test relies on it); the refusal past that is checked below.
         EXPECT_LE(w.depth, (levels + 1) / 2 + 1);
         ASSERT_LE(w.depth, bvh4_max_depth);
-        trace_cpu_bvh4(w, b.tris.data(), rays.data(), got.data(), nr, false);
+        trace_cpu_bvh4(w.view(), b.tris.data(), rays.data(), got.data(), nr, false);
         EXPECT_TRUE(test::same_closest(m, rays, ref, got));
-        trace_cpu_bvh4(w, b.tris.data(), rays.data(), any.data(), nr, true);
+        trace_cpu_bvh4(w.view(), b.tris.data(), rays.data(), any.data(), nr, true);
         EXPECT_TRUE(test::same_occlusion(ref, any));
     };
     for (int n : {40, 64, 65, 66, 67, 100, 130}) {
@@ -817,7 +817,7 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
         const Mesh m210 = generate_soup(210, 6);
         const HostBvh4 w = collapse_bvh4(test::caterpillar_bvh(m210).view());
         EXPECT_GT(w.depth, bvh4_max_depth);
-        EXPECT_THROW(trace_cpu_bvh4(w, nullptr, rays.data(), hits.data(), 10, false), Error);
+        EXPECT_THROW(trace_cpu_bvh4(w.view(), nullptr, rays.data(), hits.data(), 10, false), Error);
     }
     {  // 64-bit path keys: 65 levels at most
         const Mesh m66 = generate_soup(66, 4);

@@ -166,14 +166,11 @@ public:
             attach_cwbvh(bvh_);
             collapse_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - c0).count();
         }
+        BvhView v = bvh_.view();
+        if (uses_backtrack_keys(k)) v.keys = keys_.view();
+        if (k == CpuKernel::stack_bvh4) v.quad = bvh4_.view();
         const auto t0 = std::chrono::steady_clock::now();
-        if (k == CpuKernel::stack_bvh4)
-            trace_cpu_bvh4(bvh4_, bvh_.tris.data(), rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit);
-        else {
-            BvhView v = bvh_.view();
-            if (uses_backtrack_keys(k)) v.keys = keys_.view();
-            trace_cpu(v, rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit, k);
-        }
+        trace_cpu(v, rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit, k);
         return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     }
     HitSummary hit_summary() override {

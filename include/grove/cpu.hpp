@@ -64,8 +64,8 @@ constexpr CpuKernel default_cpu_kernel = CpuKernel::stack_bvh4;
 
 // Traces n rays. Closest hit: the nearest t in [tmin, tmax]; any hit: some hit in that range
 // (prim >= 0), not necessarily the nearest. Misses have prim = -1 and t = tmax. stack_bvh4
-// collapses the tree on every call here: to trace often, keep collapse_bvh4's result and call
-// trace_cpu_bvh4 (Accel does).
+// traverses bvh.quad when it is set, else collapses the tree on every call: to trace often,
+// keep collapse_bvh4's result in bvh.quad (Accel, Python and grove bench do).
 void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit,
                CpuKernel kernel = CpuKernel::stack);
 // A 4-wide tree (Bvh4Node; the CPU's stack_bvh4 and the GPU's aila_bvh4 kernels): each node
@@ -82,7 +82,7 @@ struct HostBvh4 {
 };
 HostBvh4 collapse_bvh4(const BvhView& bvh);
 // The `stack_bvh4` kernel: tris are the binary tree's (bvh.tris of the tree it was collapsed from).
-void trace_cpu_bvh4(const HostBvh4& bvh4, const PackedTri* tris, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
+void trace_cpu_bvh4(const Bvh4View& bvh4, const PackedTri* tris, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
 
 // The compressed 8-wide tree of Ylitie et al. 2017 (CwbvhNode), collapsed on the host from a
 // binary tree; attach_cwbvh stores it in bvh.wide, where the ylitie_cwbvh kernels find it.

@@ -651,11 +651,9 @@ void trace_host(const PyBvh& b, const Ray* rays, Hit* hits, int64_t n, bool any_
         return;
     }
     const CpuKernel k = kernel.empty() ? default_cpu_kernel : parse_cpu_kernel(kernel);
-    if (k == CpuKernel::stack_bvh4) {
-        trace_cpu_bvh4(b.bvh4(), b.host.tris.data(), rays, hits, n, any_hit);
-        return;
-    }
-    trace_cpu(b.view_for(kernel), rays, hits, n, any_hit, k);
+    BvhView v = b.view_for(kernel);
+    if (k == CpuKernel::stack_bvh4) v.quad = b.bvh4().view();
+    trace_cpu(v, rays, hits, n, any_hit, k);
 }
 
 nb::object trace(const PyBvh& b, const RayInput& in, bool any_hit, const std::string& kernel, uintptr_t stream,

@@ -49,12 +49,11 @@ struct CpuAccel final : Accel::Impl {
     HostBvh host_bvh() const override { return bvh; }
     void trace(const Ray* rays, Hit* hits, int64_t n, bool any_hit, const std::string& kernel) const override {
         const CpuKernel k = kernel.empty() ? default_cpu_kernel : parse_cpu_kernel(kernel);
-        if (k == CpuKernel::stack_bvh4) {
-            std::call_once(bvh4_once, [&] { bvh4 = collapse_bvh4(bvh.view()); });
-            trace_cpu_bvh4(bvh4, bvh.tris.data(), rays, hits, n, any_hit);
-            return;
-        }
         BvhView v = bvh.view();
+        if (k == CpuKernel::stack_bvh4) {
+            std::call_once(bvh4_once, [&] { bvh4 = collapse_bvh4(v); });
+            v.quad = bvh4.view();
+        }
         if (k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) {
             std::call_once(wide_once, [&] { wide = collapse_cwbvh(v); });
             v.wide = wide.view();

@@ -67,13 +67,13 @@ HostBvh4 collapse_bvh4(const BvhView& b) {
     return out;
 }
 
-void trace_cpu_bvh4(const HostBvh4& b, const PackedTri* tris, const Ray* rays, Hit* hits, int64_t n, bool any_hit) {
-    if (b.nodes.empty()) throw Error("trace_cpu_bvh4: the tree has no nodes");
+void trace_cpu_bvh4(const Bvh4View& b, const PackedTri* tris, const Ray* rays, Hit* hits, int64_t n, bool any_hit) {
+    if (!b.nodes || b.node_count <= 0) throw Error("trace_cpu_bvh4: the tree has no nodes");
     if (b.depth > bvh4_max_depth)
         throw Error("BVH4 depth " + std::to_string(b.depth) + " exceeds the stack kernels' limit of " +
                     std::to_string(bvh4_max_depth) + "; use a stackless kernel");
     const DirectTriLoader lt{tris};
-    const DirectBvh4Loader ln{b.nodes.data()};
+    const DirectBvh4Loader ln{b.nodes};
     cpu::for_each_index(
         n,
         [&](int64_t i) {

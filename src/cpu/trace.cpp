@@ -60,8 +60,11 @@ void validate_rays(const Ray* rays, int64_t n) {
 void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool any_hit, CpuKernel kernel) {
     check_view_depth(bvh);
     if (kernel == CpuKernel::brute_force) throw Error("trace_cpu: brute_force needs the mesh; use trace_brute_force");
-    if (kernel == CpuKernel::stack_bvh4) {  // collapses here; Accel and grove bench keep the collapse
-        trace_cpu_bvh4(collapse_bvh4(bvh), bvh.tris, rays, hits, n, any_hit);
+    if (kernel == CpuKernel::stack_bvh4) {  // the attached 4-wide tree, else a collapse per call
+        if (bvh.quad.nodes)
+            trace_cpu_bvh4(bvh.quad, bvh.tris, rays, hits, n, any_hit);
+        else
+            trace_cpu_bvh4(collapse_bvh4(bvh).view(), bvh.tris, rays, hits, n, any_hit);
         return;
     }
     if (kernel == CpuKernel::ylitie_cwbvh || kernel == CpuKernel::ylitie_cwbvh_nearest) {
