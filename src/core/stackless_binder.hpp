@@ -370,22 +370,28 @@ GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached, Flag>& c, const Back
 
 // One pass: inner steps until the node is a leaf (or done), then leaves until it is inner (or
 // done). The ray is done when c.node is done_ref.
-// `tpre`: the ray's RayTriPre, or a holder whose load() returns it (the GPU keeps it in shared
-// memory, so the step loop holds fewer registers).
-GROVE_HD const RayTriPre& tri_pre_of(const RayTriPre& p) { return p; }
-template <class Holder>
-GROVE_HD RayTriPre tri_pre_of(const Holder& h) {
-    return h.load();
-}
-
-template <bool AnyHit, int Cached, class Flag, class NodeLoader, class TriLoader, class TriPre>
+// The steps that enter a child run in an inner loop of their own, the backtrack after a miss
+// outside it: the inner loop's back edge then has one predecessor, and ptxas (CUDA 13.0, sm_90)
+// compiles its step to 63 SASS instructions instead of 69, without the register copies it put on
+// both paths of the one-loop form (Flat, kept for the device's comparison).
+template <bool AnyHit, int Cached, class Flag, class NodeLoader, class TriLoader, bool Flat = false>
 GROVE_HD void binder_aila_pass(BinderRefCursor<Cached, Flag>& c, const BacktrackKeys& keys, const NodeLoader& load_node,
-                               const TriLoader& load_tri, const Ray& ray, const RayBoxPre& bpre, const TriPre& tpre,
-                               Hit& hit) {
-    while (is_inner_ref(c.node))
-        if (!binder_aila_step(c, load_node, bpre, ray.tmin, hit.t)) binder_aila_backtrack<AnyHit>(c, keys, hit.t);
+                               const TriLoader& load_tri, const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre,
+                               Hit& hit, std::bool_constant<Flat> = {}) {
+    if constexpr (Flat) {
+        while (is_inner_ref(c.node))
+            if (!binder_aila_step(c, load_node, bpre, ray.tmin, hit.t)) binder_aila_backtrack<AnyHit>(c, keys, hit.t);
+    } else {
+        while (is_inner_ref(c.node)) {
+            bool entered;
+            do {
+                entered = binder_aila_step(c, load_node, bpre, ray.tmin, hit.t);
+            } while (entered && is_inner_ref(c.node));
+            if (!entered) binder_aila_backtrack<AnyHit>(c, keys, hit.t);
+        }
+    }
     while (c.node < 0) {
-        if (intersect_leaf<AnyHit>(c.node, load_tri, ray, tri_pre_of(tpre), hit) && AnyHit) {
+        if (intersect_leaf<AnyHit>(c.node, load_tri, ray, tpre, hit) && AnyHit) {
             c.node = done_ref;
             return;
         }
@@ -400,12 +406,8 @@ GROVE_HD void binder_aila_pass(BinderRefCursor<Cached, Flag>& c, const Backtrack
 #define GROVE_BINDER_AILA_CACHE 3
 #endif
 constexpr int binder_aila_cached = GROVE_BINDER_AILA_CACHE;
-#ifndef GROVE_BINDER_AILA_CULL
-#define GROVE_BINDER_AILA_CULL 1
-#endif
-using BinderAilaFlag = std::conditional_t<GROVE_BINDER_AILA_CULL != 0, BinderRefFlag, BinderNodeFlag>;
 
-template <bool AnyHit, int Cached = binder_aila_cached, class Flag = BinderAilaFlag, class NodeLoader, class TriLoader>
+template <bool AnyHit, int Cached = binder_aila_cached, class Flag = BinderRefFlag, class NodeLoader, class TriLoader>
 GROVE_HD Hit trace_stackless_binder_aila(const BacktrackKeys& keys, const NodeLoader& load_node,
                                          const TriLoader& load_tri, Ray ray) {
     const RayBoxPre bpre = make_ray_box_pre(ray);

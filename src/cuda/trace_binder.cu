@@ -59,76 +59,39 @@ __global__ void GROVE_TRACE_BOUNDS stackless_binder_kernel(KParams p) {
 #ifndef GROVE_BINDER_AILA_MIN_BLOCKS
 #define GROVE_BINDER_AILA_MIN_BLOCKS 8
 #endif
-// RayTriPre's shear rows (all the device's triangle test reads of it) in shared memory, a column
-// per thread, read back at each leaf through volatile loads, which the compiler cannot hoist
-// back into registers across the step loop.
-struct SharedTriPre {
-    volatile float* col;  // rows[0][threadIdx.x] of a [6][max_block] array
-    __device__ void store(const RayTriPre& p) const {
-        col[0 * warp::max_block] = p.row_x.x;
-        col[1 * warp::max_block] = p.row_x.y;
-        col[2 * warp::max_block] = p.row_x.z;
-        col[3 * warp::max_block] = p.row_y.x;
-        col[4 * warp::max_block] = p.row_y.y;
-        col[5 * warp::max_block] = p.row_y.z;
-    }
-    __device__ RayTriPre load() const {
-        RayTriPre p{};
-        p.row_x = {col[0 * warp::max_block], col[1 * warp::max_block], col[2 * warp::max_block]};
-        p.row_y = {col[3 * warp::max_block], col[4 * warp::max_block], col[5 * warp::max_block]};
-        return p;
-    }
-};
-
 // The binder_aila kernels' build options: Cull, flags with their entry distances (BinderRefFlag)
-// or without (BinderNodeFlag); SmemPre, the shear rows in shared memory; MinBlocks, the
-// closest-hit one-ray-per-thread kernel's bound; Names, the kernels' names (a row of kAilaNames:
-// nvcc's host stubs take no pointer template arguments).
+// or without (BinderNodeFlag); Flat, binder_aila_pass's one-loop form. Names: the kernels'
+// names, a row of kAilaNames (nvcc's host stubs take no pointer template arguments).
 constexpr const char* kAilaNames[][2] = {{"stackless_binder_aila", "stackless_binder_aila_df"},
                                          {"stackless_binder_aila_nc", "stackless_binder_aila_df_nc"},
-                                         {"stackless_binder_aila_ncs", "stackless_binder_aila_df_ncs"},
-                                         {"stackless_binder_aila_ncs9", "stackless_binder_aila_df_ncs9"}};
-template <bool Cull, bool SmemPre, int MinBlocks, int Names>
+                                         {"stackless_binder_aila_flat", "stackless_binder_aila_df_flat"}};
+template <bool Cull, bool Flat, int Names>
 struct AilaOpt {
     using Flag = std::conditional_t<Cull, BinderRefFlag, BinderNodeFlag>;
-    static constexpr bool smem_pre = SmemPre;
-    static constexpr int min_blocks = MinBlocks;
+    static constexpr bool flat = Flat;
     static constexpr const char* name = kAilaNames[Names][0];
     static constexpr const char* df_name = kAilaNames[Names][1];
 };
-using AilaDefault = AilaOpt<GROVE_BINDER_AILA_CULL != 0, false, GROVE_BINDER_AILA_MIN_BLOCKS, 0>;
-using AilaNc = AilaOpt<false, false, GROVE_BINDER_AILA_MIN_BLOCKS, 1>;
-using AilaNcs = AilaOpt<false, true, GROVE_BINDER_AILA_MIN_BLOCKS, 2>;
-using AilaNcs9 = AilaOpt<false, true, 9, 3>;
+using AilaDefault = AilaOpt<true, false, 0>;
+using AilaNc = AilaOpt<false, false, 1>;
+using AilaFlat = AilaOpt<true, true, 2>;
 
 template <bool AnyHit, class Opt>
-__device__ __forceinline__ Hit binder_aila_ray(const KParams& p, const LdgNodeLoader& ln, const LdgTriLoader& lt,
-                                               int64_t i, volatile float* pre_col) {
-    const Ray ray = load_ray(p.rays, i);
-    const RayBoxPre bpre = make_ray_box_pre(ray);
-    Hit hit = miss_hit(ray);
-    BinderRefCursor<binder_aila_cached, typename Opt::Flag> c;
-    if constexpr (Opt::smem_pre) {
-        const SharedTriPre tpre{pre_col};
-        tpre.store(make_ray_tri_pre(ray));
-        while (c.node != done_ref) binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, ray, bpre, tpre, hit);
-    } else {
-        const RayTriPre tpre = make_ray_tri_pre(ray);
-        while (c.node != done_ref) binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, ray, bpre, tpre, hit);
-    }
-    return hit;
-}
-
-template <bool AnyHit, class Opt>
-__global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached > 3 ? 7 : Opt::min_blocks)
+__global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached > 3 ? 7 : GROVE_BINDER_AILA_MIN_BLOCKS)
     stackless_binder_aila_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
-    __shared__ float pre_rows[Opt::smem_pre ? 6 : 1][Opt::smem_pre ? warp::max_block : 1];
-    volatile float* pre_col = Opt::smem_pre ? &pre_rows[0][threadIdx.x] : nullptr;
     const int stride = gridDim.x * blockDim.x;
-    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
-        store_hit(p.hits, i, binder_aila_ray<AnyHit, Opt>(p, ln, lt, i, pre_col));
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride) {
+        const Ray ray = load_ray(p.rays, i);
+        const RayBoxPre bpre = make_ray_box_pre(ray);
+        const RayTriPre tpre = make_ray_tri_pre(ray);
+        Hit hit = miss_hit(ray);
+        BinderRefCursor<binder_aila_cached, typename Opt::Flag> c;
+        while (c.node != done_ref)
+            binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, ray, bpre, tpre, hit, std::bool_constant<Opt::flat>{});
+        store_hit(p.hits, i, hit);
+    }
 }
 
 // The same with dynamic fetch (as aila_dynamic_fetch_ww): one while-while pass per lane per
@@ -141,8 +104,6 @@ template <bool AnyHit, class Opt>
 __global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
-    __shared__ float pre_rows[Opt::smem_pre ? 6 : 1][Opt::smem_pre ? warp::max_block : 1];
-    const SharedTriPre spre{Opt::smem_pre ? &pre_rows[0][threadIdx.x] : nullptr};
     RayState r{};
     BinderRefCursor<binder_aila_cached, typename Opt::Flag> c;
     c.node = done_ref;
@@ -151,15 +112,12 @@ __global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_k
     for (;;) {
         if (warp::refill_below(p.counter, p.n, GROVE_BINDER_FETCH_THRESHOLD, ray_index, exhausted)) {
             init_ray(r, load_ray(p.rays, ray_index));
-            if constexpr (Opt::smem_pre) spre.store(r.tpre);
             c = BinderRefCursor<binder_aila_cached, typename Opt::Flag>{};
         }
         if (!__any_sync(kFull, ray_index >= 0)) break;
-        if constexpr (Opt::smem_pre) {
-            if (ray_index >= 0) binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, r.ray, r.bpre, spre, r.hit);
-        } else {
-            if (ray_index >= 0) binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, r.ray, r.bpre, r.tpre, r.hit);
-        }
+        if (ray_index >= 0)
+            binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, r.ray, r.bpre, r.tpre, r.hit,
+                                     std::bool_constant<Opt::flat>{});
         if (ray_index >= 0 && c.node == done_ref) {
             store_hit(p.hits, ray_index, r.hit);
             ray_index = -1;
@@ -246,9 +204,8 @@ void register_binder_kernels(KernelList& out) {
     out.push_back({AilaTag<true>::name, launch<AilaTag<true>>, false, false, false, true});
     out.push_back({AilaTag<false, AilaNc>::name, launch<AilaTag<false, AilaNc>>, false, false, false, true});
     out.push_back({AilaTag<true, AilaNc>::name, launch<AilaTag<true, AilaNc>>, false, false, false, true});
-    out.push_back({AilaTag<false, AilaNcs>::name, launch<AilaTag<false, AilaNcs>>, false, false, false, true});
-    out.push_back({AilaTag<true, AilaNcs>::name, launch<AilaTag<true, AilaNcs>>, false, false, false, true});
-    out.push_back({AilaTag<false, AilaNcs9>::name, launch<AilaTag<false, AilaNcs9>>, false, false, false, true});
+    out.push_back({AilaTag<false, AilaFlat>::name, launch<AilaTag<false, AilaFlat>>, false, false, false, true});
+    out.push_back({AilaTag<true, AilaFlat>::name, launch<AilaTag<true, AilaFlat>>, false, false, false, true});
 }
 
 }  // namespace grove::cuda
