@@ -924,13 +924,6 @@ void check_binder_cache(const Mesh& m, const HostBvh& b, const std::vector<Ray>&
     }
     EXPECT_TRUE(test::same_closest(m, rays, ref, got)) << "stackless_binder_aila";
     EXPECT_TRUE(test::same_occlusion(ref, any)) << "stackless_binder_aila";
-    // Flags without entry distances: every pending child is visited, culled or not.
-    for (size_t i = 0; i < rays.size(); ++i) {
-        got[i] = trace_stackless_binder_aila<false, Cached, BinderNodeFlag>(keys.view(), ln, lt, rays[i]);
-        any[i] = trace_stackless_binder_aila<true, Cached, BinderNodeFlag>(keys.view(), ln, lt, rays[i]);
-    }
-    EXPECT_TRUE(test::same_closest(m, rays, ref, got)) << "stackless_binder_aila, node flags";
-    EXPECT_TRUE(test::same_occlusion(ref, any)) << "stackless_binder_aila, node flags";
 }
 
 // The bitstack's two words behave as one 128-bit integer.

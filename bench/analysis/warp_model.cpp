@@ -182,13 +182,13 @@ Steps record_binder(const HostBvh& b, const BacktrackKeys& keys, const Ray& ray)
 // The same state in Aila & Laine's step (stackless_binder_aila): leaves are path nodes, so a
 // step that enters a leaf carries that leaf's triangles and the backtrack after it (and any
 // leaves that backtrack reaches); a table backtrack costs its probes (a slot holds the children).
-template <int Cached, class Flag = BinderRefFlag>
+template <int Cached>
 Steps record_binder_aila(const HostBvh& b, const BacktrackKeys& keys, const Ray& ray) {
     Steps out;
     const RayBoxPre bpre = make_ray_box_pre(ray);
     const RayTriPre tpre = make_ray_tri_pre(ray);
     Hit hit = miss_hit(ray);
-    BinderRefCursor<Cached, Flag> c;
+    BinderRefCursor<Cached> c;
     const DirectNodeLoader ln{b.nodes.data()};
     const DirectTriLoader lt{b.tris.data()};
     auto backtrack = [&](Step& st) {
@@ -733,10 +733,7 @@ int main(int argc, char** argv) {
                 {"afra, 4-entry cache", record_afra<4>},
                 {"binder, 4-entry cache", [kv](const HostBvh& t, const Ray& r) { return record_binder<4>(t, kv, r); }},
                 {"binder_aila, 3 entries",
-                 [kv](const HostBvh& t, const Ray& r) { return record_binder_aila<binder_aila_cached>(t, kv, r); }},
-                {"binder_aila, node flags", [kv](const HostBvh& t, const Ray& r) {
-                     return record_binder_aila<binder_aila_cached, BinderNodeFlag>(t, kv, r);
-                 }}};
+                 [kv](const HostBvh& t, const Ray& r) { return record_binder_aila<binder_aila_cached>(t, kv, r); }}};
             double stack_ww = 0;
             for (const Shape& sh : shapes) {
                 double step = 0, ww = 0, work = 0;

@@ -18,7 +18,6 @@
 #endif
 
 #include <string>
-#include <type_traits>
 
 #include "grove/error.hpp"
 #include "src/core/stackless_afra.hpp"
@@ -257,27 +256,13 @@ inline void check_binder_aila_depth(int32_t depth, const char* who) {
 }
 
 // A pending child reference (inner or leaf). The root is never a child, so 0 marks an empty
-// entry (-1 could be read as a leaf reference). BinderRefFlag carries the child's entry
-// distance, so that a backtrack skips the flags the hit found since culls; BinderNodeFlag does
-// not (as Aila's stack): a culled child is visited, and its box test fails.
+// entry (-1 could be read as a leaf reference).
 struct BinderRefFlag {
     int32_t node = 0;
     float t = 0.0f;
 };
-struct BinderNodeFlag {
-    int32_t node = 0;
-};
-template <class Flag>
-GROVE_HD Flag binder_flag(int32_t node, float t) {
-    if constexpr (sizeof(Flag) == sizeof(BinderRefFlag))
-        return {node, t};
-    else
-        return {node};
-}
-template <int Cached, class Flag = BinderRefFlag>
-struct BinderRefCursor : FlagCache<Flag, Cached> {
-    using FlagType = Flag;
-    static constexpr bool culls = sizeof(Flag) == sizeof(BinderRefFlag);
+template <int Cached>
+struct BinderRefCursor : FlagCache<BinderRefFlag, Cached> {
     BitStack64 bits;
     uint64_t key = 1;
     int32_t node = 0;  // the current reference: inner, leaf or done_ref
@@ -286,8 +271,8 @@ struct BinderRefCursor : FlagCache<Flag, Cached> {
 // One inner step: test c.node's children against [tmin, hit_t]; go on to the nearer hit child
 // (ties: child 0, as trace_stack), flagging the farther one when both are hit. False: neither
 // is hit (backtrack next).
-template <int Cached, class Flag, class NodeLoader>
-GROVE_HD bool binder_aila_step(BinderRefCursor<Cached, Flag>& c, const NodeLoader& load_node, const RayBoxPre& bpre,
+template <int Cached, class NodeLoader>
+GROVE_HD bool binder_aila_step(BinderRefCursor<Cached>& c, const NodeLoader& load_node, const RayBoxPre& bpre,
                                float tmin, float hit_t) {
     const BvhNode n = load_node(c.node);
     float t0, t1;
@@ -309,7 +294,7 @@ GROVE_HD bool binder_aila_step(BinderRefCursor<Cached, Flag>& c, const NodeLoade
     const bool near1 = h1 && (!h0 || t1 < t0);
 #endif
     const bool both = h0 && h1;
-    c.put_if(both, binder_flag<Flag>(near1 ? n.child[0] : n.child[1], near1 ? t0 : t1));
+    c.put_if(both, {near1 ? n.child[0] : n.child[1], near1 ? t0 : t1});
     // Pushed whether or not a child is hit: after a miss the backtrack's drop_done takes the
     // empty edge off with the rest (its bit is 0, its key slot goes with the shift), so the
     // step needs no branch before the backtrack's.
@@ -323,73 +308,52 @@ GROVE_HD bool binder_aila_step(BinderRefCursor<Cached, Flag>& c, const NodeLoade
 // entry distance; one found through the table is taken untested); done_ref when none is
 // left, or when the table lacks a key (a wrong table must not hang a kernel). `loads` counts
 // the table slots read (the warp model's; null in the kernels).
-template <bool AnyHit, int Cached, class Flag>
-GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached, Flag>& c, const BacktrackKeys& keys, float hit_t,
+template <bool AnyHit, int Cached>
+GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, float hit_t,
                                     int* loads = nullptr) {
-    if constexpr (!BinderRefCursor<Cached, Flag>::culls) {
-        // No distances: the newest flag, if cached, is the next node, culled or not.
+    // The common case first, outside the loop (ptxas then keeps it free of the loop's register
+    // moves: about 35 SASS instead of 50): the newest flag is cached and not culled.
+    if (Cached > 0 && c.flag[0].node != 0) {
+        c.key = (c.key >> c.bits.drop_done()) ^ 1u;
+        c.bits.take_pending();
+        const BinderRefFlag f = c.take();
+        if (AnyHit || within_hit(f.t, hit_t)) {
+            c.node = f.node;
+            return;
+        }
+    }
+    for (;;) {
         if (c.bits.empty()) {
             c.node = done_ref;
             return;
         }
+        const bool cached = Cached > 0 && c.flag[0].node != 0;  // the newest flag is the lowest set bit
         c.key = (c.key >> c.bits.drop_done()) ^ 1u;
         c.bits.take_pending();
-        const int32_t f = c.take().node;
-        c.node = f != 0 ? f : binder_find(keys, c.key, loads);
-    } else {
-        // The common case first, outside the loop (ptxas then keeps it free of the loop's register
-        // moves: about 35 SASS instead of 50): the newest flag is cached and not culled.
-        if (Cached > 0 && c.flag[0].node != 0) {
-            c.key = (c.key >> c.bits.drop_done()) ^ 1u;
-            c.bits.take_pending();
-            const Flag f = c.take();
-            if (AnyHit || within_hit(f.t, hit_t)) {
-                c.node = f.node;
-                return;
-            }
-        }
-        for (;;) {
-            if (c.bits.empty()) {
-                c.node = done_ref;
-                return;
-            }
-            const bool cached = Cached > 0 && c.flag[0].node != 0;  // the newest flag is the lowest set bit
-            c.key = (c.key >> c.bits.drop_done()) ^ 1u;
-            c.bits.take_pending();
-            if (cached) {
-                const Flag f = c.take();
-                if (!AnyHit && !within_hit(f.t, hit_t)) continue;
-                c.node = f.node;
-                return;
-            }
-            c.node = binder_find(keys, c.key, loads);
+        if (cached) {
+            const BinderRefFlag f = c.take();
+            if (!AnyHit && !within_hit(f.t, hit_t)) continue;
+            c.node = f.node;
             return;
         }
+        c.node = binder_find(keys, c.key, loads);
+        return;
     }
 }
 
 // One pass: inner steps until the node is a leaf (or done), then leaves until it is inner (or
 // done). The ray is done when c.node is done_ref.
-// The steps that enter a child run in an inner loop of their own, the backtrack after a miss
-// outside it: the inner loop's back edge then has one predecessor, and ptxas (CUDA 13.0, sm_90)
-// compiles its step to 63 SASS instructions instead of 69, without the register copies it put on
-// both paths of the one-loop form (Flat, kept for the device's comparison).
-template <bool AnyHit, int Cached, class Flag, class NodeLoader, class TriLoader, bool Flat = false>
-GROVE_HD void binder_aila_pass(BinderRefCursor<Cached, Flag>& c, const BacktrackKeys& keys, const NodeLoader& load_node,
+// One loop, the backtrack a short branch in it. Steps that enter a child in an inner loop of
+// their own compile to 63 SASS instead of 69 (no register copies on the back edge), but a lane
+// that misses then waits there for its warp: 8% (primary) to 17% (diffuse) slower on an H100
+// (2026-12-24). Flags without their entry distances (no culling on the way back) took 4% more
+// steps for 3 fewer SASS a step: a wash on primary rays, 1-3% slower on the others.
+template <bool AnyHit, int Cached, class NodeLoader, class TriLoader>
+GROVE_HD void binder_aila_pass(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, const NodeLoader& load_node,
                                const TriLoader& load_tri, const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre,
-                               Hit& hit, std::bool_constant<Flat> = {}) {
-    if constexpr (Flat) {
-        while (is_inner_ref(c.node))
-            if (!binder_aila_step(c, load_node, bpre, ray.tmin, hit.t)) binder_aila_backtrack<AnyHit>(c, keys, hit.t);
-    } else {
-        while (is_inner_ref(c.node)) {
-            bool entered;
-            do {
-                entered = binder_aila_step(c, load_node, bpre, ray.tmin, hit.t);
-            } while (entered && is_inner_ref(c.node));
-            if (!entered) binder_aila_backtrack<AnyHit>(c, keys, hit.t);
-        }
-    }
+                               Hit& hit) {
+    while (is_inner_ref(c.node))
+        if (!binder_aila_step(c, load_node, bpre, ray.tmin, hit.t)) binder_aila_backtrack<AnyHit>(c, keys, hit.t);
     while (c.node < 0) {
         if (intersect_leaf<AnyHit>(c.node, load_tri, ray, tpre, hit) && AnyHit) {
             c.node = done_ref;
@@ -407,13 +371,13 @@ GROVE_HD void binder_aila_pass(BinderRefCursor<Cached, Flag>& c, const Backtrack
 #endif
 constexpr int binder_aila_cached = GROVE_BINDER_AILA_CACHE;
 
-template <bool AnyHit, int Cached = binder_aila_cached, class Flag = BinderRefFlag, class NodeLoader, class TriLoader>
+template <bool AnyHit, int Cached = binder_aila_cached, class NodeLoader, class TriLoader>
 GROVE_HD Hit trace_stackless_binder_aila(const BacktrackKeys& keys, const NodeLoader& load_node,
                                          const TriLoader& load_tri, Ray ray) {
     const RayBoxPre bpre = make_ray_box_pre(ray);
     const RayTriPre tpre = make_ray_tri_pre(ray);
     Hit hit = miss_hit(ray);
-    BinderRefCursor<Cached, Flag> c;
+    BinderRefCursor<Cached> c;
     while (c.node != done_ref) binder_aila_pass<AnyHit>(c, keys, load_node, load_tri, ray, bpre, tpre, hit);
     return hit;
 }

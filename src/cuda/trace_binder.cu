@@ -22,7 +22,6 @@
 // Under ITS: every vote is over the full warp from warp-uniform control flow with an explicit
 // predicate ("holds a ray"), as in trace_afra.cu; no shared memory.
 #include <string>
-#include <type_traits>
 
 #include "grove/error.hpp"
 #include "src/core/stackless_binder.hpp"
@@ -59,39 +58,15 @@ __global__ void GROVE_TRACE_BOUNDS stackless_binder_kernel(KParams p) {
 #ifndef GROVE_BINDER_AILA_MIN_BLOCKS
 #define GROVE_BINDER_AILA_MIN_BLOCKS 8
 #endif
-// The binder_aila kernels' build options: Cull, flags with their entry distances (BinderRefFlag)
-// or without (BinderNodeFlag); Flat, binder_aila_pass's one-loop form. Names: the kernels'
-// names, a row of kAilaNames (nvcc's host stubs take no pointer template arguments).
-constexpr const char* kAilaNames[][2] = {{"stackless_binder_aila", "stackless_binder_aila_df"},
-                                         {"stackless_binder_aila_nc", "stackless_binder_aila_df_nc"},
-                                         {"stackless_binder_aila_flat", "stackless_binder_aila_df_flat"}};
-template <bool Cull, bool Flat, int Names>
-struct AilaOpt {
-    using Flag = std::conditional_t<Cull, BinderRefFlag, BinderNodeFlag>;
-    static constexpr bool flat = Flat;
-    static constexpr const char* name = kAilaNames[Names][0];
-    static constexpr const char* df_name = kAilaNames[Names][1];
-};
-using AilaDefault = AilaOpt<true, false, 0>;
-using AilaNc = AilaOpt<false, false, 1>;
-using AilaFlat = AilaOpt<true, true, 2>;
-
-template <bool AnyHit, class Opt>
+template <bool AnyHit>
 __global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached > 3 ? 7 : GROVE_BINDER_AILA_MIN_BLOCKS)
     stackless_binder_aila_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     const int stride = gridDim.x * blockDim.x;
-    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride) {
-        const Ray ray = load_ray(p.rays, i);
-        const RayBoxPre bpre = make_ray_box_pre(ray);
-        const RayTriPre tpre = make_ray_tri_pre(ray);
-        Hit hit = miss_hit(ray);
-        BinderRefCursor<binder_aila_cached, typename Opt::Flag> c;
-        while (c.node != done_ref)
-            binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, ray, bpre, tpre, hit, std::bool_constant<Opt::flat>{});
-        store_hit(p.hits, i, hit);
-    }
+    for (int i = blockIdx.x * blockDim.x + threadIdx.x; i < p.n; i += stride)
+        store_hit(p.hits, i,
+                  trace_stackless_binder_aila<AnyHit, binder_aila_cached>(p.bvh.keys, ln, lt, load_ray(p.rays, i)));
 }
 
 // The same with dynamic fetch (as aila_dynamic_fetch_ww): one while-while pass per lane per
@@ -100,24 +75,22 @@ __global__ void __launch_bounds__(warp::max_block, AnyHit || binder_aila_cached 
 #ifndef GROVE_BINDER_FETCH_THRESHOLD
 #define GROVE_BINDER_FETCH_THRESHOLD kFetchThreshold
 #endif
-template <bool AnyHit, class Opt>
+template <bool AnyHit>
 __global__ void __launch_bounds__(warp::max_block, 7) stackless_binder_aila_df_kernel(KParams p) {
     const LdgNodeLoader ln{p.bvh.nodes};
     const LdgTriLoader lt{p.bvh.tris};
     RayState r{};
-    BinderRefCursor<binder_aila_cached, typename Opt::Flag> c;
+    BinderRefCursor<binder_aila_cached> c;
     c.node = done_ref;
     int ray_index = -1;      // the lane's ray, -1 = none
     bool exhausted = false;  // warp-uniform: the counter has passed n
     for (;;) {
         if (warp::refill_below(p.counter, p.n, GROVE_BINDER_FETCH_THRESHOLD, ray_index, exhausted)) {
             init_ray(r, load_ray(p.rays, ray_index));
-            c = BinderRefCursor<binder_aila_cached, typename Opt::Flag>{};
+            c = BinderRefCursor<binder_aila_cached>{};
         }
         if (!__any_sync(kFull, ray_index >= 0)) break;
-        if (ray_index >= 0)
-            binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, r.ray, r.bpre, r.tpre, r.hit,
-                                     std::bool_constant<Opt::flat>{});
+        if (ray_index >= 0) binder_aila_pass<AnyHit>(c, p.bvh.keys, ln, lt, r.ray, r.bpre, r.tpre, r.hit);
         if (ray_index >= 0 && c.node == done_ref) {
             store_hit(p.hits, ray_index, r.hit);
             ray_index = -1;
@@ -178,13 +151,13 @@ struct Tag {
     static void check_depth(int32_t depth) { check_binder_depth(depth, name); }
 };
 
-template <bool DynamicFetch, class Opt = AilaDefault>
+template <bool DynamicFetch>
 struct AilaTag {
-    static constexpr const char* name = DynamicFetch ? Opt::df_name : Opt::name;
+    static constexpr const char* name = DynamicFetch ? "stackless_binder_aila_df" : "stackless_binder_aila";
     static constexpr bool persistent = DynamicFetch;
     template <bool A>
     static constexpr KernelFn kernel =
-        DynamicFetch ? stackless_binder_aila_df_kernel<A, Opt> : stackless_binder_aila_kernel<A, Opt>;
+        DynamicFetch ? stackless_binder_aila_df_kernel<A> : stackless_binder_aila_kernel<A>;
     static void check_depth(int32_t depth) { check_binder_aila_depth(depth, name); }  // one level fewer
 };
 
@@ -202,10 +175,6 @@ void register_binder_kernels(KernelList& out) {
     out.push_back({Tag<true, true>::name, launch<Tag<true, true>>, false, false, false, true});
     out.push_back({AilaTag<false>::name, launch<AilaTag<false>>, false, false, false, true});
     out.push_back({AilaTag<true>::name, launch<AilaTag<true>>, false, false, false, true});
-    out.push_back({AilaTag<false, AilaNc>::name, launch<AilaTag<false, AilaNc>>, false, false, false, true});
-    out.push_back({AilaTag<true, AilaNc>::name, launch<AilaTag<true, AilaNc>>, false, false, false, true});
-    out.push_back({AilaTag<false, AilaFlat>::name, launch<AilaTag<false, AilaFlat>>, false, false, false, true});
-    out.push_back({AilaTag<true, AilaFlat>::name, launch<AilaTag<true, AilaFlat>>, false, false, false, true});
 }
 
 }  // namespace grove::cuda
