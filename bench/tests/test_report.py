@@ -154,3 +154,29 @@ def test_traces_on_two_trees(tmp_path, fixture_doc):
     report.make_report([str(p)], tmp_path / "r")
     index = (tmp_path / "r" / "index.html").read_text()
     assert "stack [sah]" in index and "stack [lbvh]" in index
+
+
+def test_sbvh_parameters_keep_trees_apart(tmp_path, fixture_doc):
+    """SBVH trees of different reference budgets or leaf sizes are separate series: a record
+    without a budget is older, from when the budget was 1."""
+    from grove_study import builder_label
+
+    assert builder_label({"builder": "sbvh"}) == "sbvh b1"
+    assert builder_label({"builder": "sbvh", "sbvh_budget": 3.0, "sbvh_alpha": 9.999999747378752e-06,
+                          "leaf_size": 4}) == "sbvh"
+    assert builder_label({"builder": "sbvh", "sbvh_budget": 5.0, "sbvh_alpha": 1e-3, "leaf_size": 8}) == \
+        "sbvh b5 a0.001 leaf 8"
+    assert builder_label({"builder": "ploc", "ploc_radius": 8, "leaf_size": 4}) == "ploc r8"
+    assert builder_label({"builder": "lbvh"}) == "lbvh"
+    doc = copy.deepcopy(fixture_doc)
+    del doc["meta"]["study"]
+    old = [dict(copy.deepcopy(t), builder="sbvh") for t in doc["trace"]]
+    new = [dict(copy.deepcopy(t), builder="sbvh", sbvh_budget=3.0, leaf_size=4) for t in doc["trace"]]
+    doc["trace"] = old + new
+    p = tmp_path / "budgets.json"
+    p.write_text(json.dumps(doc))
+    data = report.Data([(str(p), doc)])
+    assert data.multi_tree
+    assert len({report.trace_key(r) for r in data.traces}) == len(old) + len(new)
+    assert data.kernel_label(new[0]) == f"{new[0]['kernel']} [sbvh]"
+    assert data.kernel_label(old[0]) == f"{old[0]['kernel']} [sbvh b1]"
