@@ -347,7 +347,7 @@ GROVE_HD void binder_aila_backtrack(BinderRefCursor<Cached>& c, const BacktrackK
 // their own compile to 63 SASS instead of 69 (no register copies on the back edge), but a lane
 // that misses then waits there for its warp: 8% (primary) to 17% (diffuse) slower on an H100
 // (2026-12-24). Flags without their entry distances (no culling on the way back) took 4% more
-// steps for 3 fewer SASS a step: a wash on primary rays, 1-3% slower on the others.
+// steps for 3 fewer SASS a step: a wash on primary rays, up to 3.5% slower on the others.
 template <bool AnyHit, int Cached, class NodeLoader, class TriLoader>
 GROVE_HD void binder_aila_pass(BinderRefCursor<Cached>& c, const BacktrackKeys& keys, const NodeLoader& load_node,
                                const TriLoader& load_tri, const Ray& ray, const RayBoxPre& bpre, const RayTriPre& tpre,
