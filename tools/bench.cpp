@@ -194,10 +194,6 @@ private:
 
 void progress(const std::string& msg) { fmt::print(stderr, "[bench] {}\n", msg); }
 
-// The build configurations a run measures, in order: every builder x variant x key width x block
-// count x PLOC radius, where each axis applies (variants: the LBVH's; key widths and block counts:
-// the GPU-capable builders'; radii: PLOC's and H-PLOC's). The CPU-only builders are not timed on
-// the GPU.
 // The tree options every build and trace of a run shares.
 BuildConfig tree_config(const Options& opt, const std::string& builder) {
     BuildConfig cfg;
@@ -208,6 +204,21 @@ BuildConfig tree_config(const Options& opt, const std::string& builder) {
     return cfg;
 }
 
+// What a build or trace record says of its tree beyond the builder: the PLOC radius (clustering
+// builders), the leaf size, the SBVH's parameters.
+void add_tree_fields(nlohmann::ordered_json& rec, const BuildConfig& cfg) {
+    if (is_clustering_builder(cfg.builder)) rec["ploc_radius"] = cfg.ploc_radius;
+    rec["leaf_size"] = cfg.max_leaf_size;
+    if (cfg.builder == Builder::sbvh) {
+        rec["sbvh_alpha"] = cfg.sbvh_alpha;
+        rec["sbvh_budget"] = cfg.sbvh_budget;
+    }
+}
+
+// The build configurations a run measures, in order: every builder x variant x key width x block
+// count x PLOC radius, where each axis applies (variants: the LBVH's; key widths and block counts:
+// the GPU-capable builders'; radii: PLOC's and H-PLOC's). The CPU-only builders are not timed on
+// the GPU.
 std::vector<BuildConfig> build_configs(const Options& opt, bool gpu) {
     const std::vector<int> blocks = opt.block_counts.empty() ? std::vector<int>{0} : opt.block_counts;
     std::vector<BuildConfig> out;
@@ -316,17 +327,12 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
                                     {"variant", cfg.builder == Builder::lbvh ? v : ""},
                                     {"key_bits", cfg.morton_bits},
                                     {"block_count", cfg.block_count},
-                                    {"leaf_size", opt.leaf_size},
                                     {"stages_ms", stages},
                                     {"total_ms", to_json(tot)},
                                     {"mtris_per_s", tot.median > 0 ? tris / tot.median / 1e3 : 0.0},
                                     {"sah_cost", bs.sah_cost},
                                     {"depth", bs.depth}});
-            if (clustering) out["build"].back()["ploc_radius"] = cfg.ploc_radius;
-            if (cfg.builder == Builder::sbvh) {
-                out["build"].back()["sbvh_alpha"] = cfg.sbvh_alpha;
-                out["build"].back()["sbvh_budget"] = cfg.sbvh_budget;
-            }
+            add_tree_fields(out["build"].back(), cfg);
             record_done();
         }
         if (opt.build_only) continue;
@@ -396,12 +402,7 @@ nlohmann::ordered_json run(const Options& opt_in, const RecordSink& after_record
                                 {"hit_fraction", rays ? static_cast<double>(hit) / rays : 0.0},
                                 {"checksum", fmt::format("{:016x}", checksum)}};
                             if (sorted) rec["sort_ms"] = to_json(summarize(sort_ms));
-                            if (is_clustering_builder(cfg.builder)) rec["ploc_radius"] = cfg.ploc_radius;
-                            rec["leaf_size"] = cfg.max_leaf_size;
-                            if (cfg.builder == Builder::sbvh) {
-                                rec["sbvh_alpha"] = cfg.sbvh_alpha;
-                                rec["sbvh_budget"] = cfg.sbvh_budget;
-                            }
+                            add_tree_fields(rec, cfg);
                             out["trace"].push_back(rec);
                             record_done();
                         }

@@ -29,7 +29,7 @@ def builder_label(r: dict) -> str:
         if abs(budget - DEFAULT_SBVH_BUDGET) > 1e-6:
             parts.append(f"b{budget:g}")
         alpha = r.get("sbvh_alpha", DEFAULT_SBVH_ALPHA)
-        if abs(alpha - DEFAULT_SBVH_ALPHA) > 1e-6 * DEFAULT_SBVH_ALPHA * 10:  # float32 in the records
+        if abs(alpha - DEFAULT_SBVH_ALPHA) > 1e-6 * DEFAULT_SBVH_ALPHA:  # the records hold float32
             parts.append(f"a{alpha:.3g}")
     leaf = r.get("leaf_size", DEFAULT_LEAF_SIZE)
     if leaf != DEFAULT_LEAF_SIZE:
