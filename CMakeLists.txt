@@ -81,6 +81,7 @@ add_library(grove
   src/cpu/bvh_util.cpp
   src/cpu/trace.cpp
   src/cpu/bvh4.cpp
+  src/cpu/mtbvh.cpp
   src/cpu/cwbvh.cpp
   src/cpu/rays.cpp
   src/cpu/api.cpp
@@ -112,7 +113,8 @@ if(GROVE_HAVE_CUDA)
   option(GROVE_CUDA_VARIANTS "Also compile the trace kernels' device variants (not linked)" ON)
   if(GROVE_CUDA_VARIANTS)
     add_library(grove_trace_variants OBJECT src/cuda/trace_aila.cu src/cuda/trace_afra.cu src/cuda/trace_hapala.cu
-      src/cuda/trace_ylitie.cu src/cuda/trace_binder.cu src/cuda/trace_packet.cu src/cuda/trace_bvh4.cu)
+      src/cuda/trace_ylitie.cu src/cuda/trace_binder.cu src/cuda/trace_packet.cu src/cuda/trace_bvh4.cu
+      src/cuda/trace_hachisuka.cu)
     target_link_libraries(grove_trace_variants PRIVATE grove_core CUDA::cudart fmt::fmt)
     target_compile_definitions(grove_trace_variants PRIVATE GROVE_WITH_CUDA=1 GROVE_BOX_FMA=0 GROVE_TRI_ROWS=0
       GROVE_BRANCHLESS_STEP=0 GROVE_TRACE_MIN_BLOCKS=9)

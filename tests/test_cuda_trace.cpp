@@ -187,6 +187,33 @@ TEST(CudaTrace, Bvh4NeedsTheAttachedTree) {
     EXPECT_FALSE(d.has_bvh4());
 }
 
+// Likewise the threaded trees of the stackless_hachisuka kernels: thread_mtbvh's, entry for entry.
+TEST(CudaTrace, MtbvhNeedsTheAttachedTrees) {
+    REQUIRE_GPU();
+    const Mesh m = generate_from_spec("soup:2000:7");
+    cuda::DeviceMesh dm(m.view());
+    cuda::BuildWorkspace ws;
+    cuda::DeviceBvh d;
+    cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+    ASSERT_TRUE(cuda::kernel_needs_mtbvh("stackless_hachisuka"));
+    ASSERT_TRUE(cuda::kernel_needs_mtbvh("stackless_hachisuka_df"));
+    EXPECT_FALSE(cuda::kernel_needs_mtbvh("stackless_np"));
+    cuda::DeviceBuffer dr(sizeof(Ray)), dh(sizeof(Hit));
+    EXPECT_THROW(cuda::trace(d.view(), dr.as<Ray>(), dh.as<Hit>(), 1, false, "stackless_hachisuka"), Error);
+    cuda::attach_for_kernel(d, "stackless_hachisuka");
+    ASSERT_TRUE(d.has_mtbvh());
+    EXPECT_FALSE(d.has_bvh4());  // only what the kernel needs
+    const HostMtbvh w = thread_mtbvh(d.download().view());
+    ASSERT_EQ(d.mt_entry_count, w.entry_count);
+    const std::vector<MtbvhNode> got = download<MtbvhNode>(d.mt_nodes, w.nodes.size());
+    EXPECT_EQ(0, std::memcmp(got.data(), w.nodes.data(), sizeof(MtbvhNode) * w.nodes.size()));
+    cuda::build_lbvh(dm.view(), BuildConfig{}, ws, d);
+    EXPECT_FALSE(d.has_mtbvh());
+    cuda::attach_mtbvh(d);
+    d.upload(build_bvh_cpu(m.view()));
+    EXPECT_FALSE(d.has_mtbvh());
+}
+
 TEST(CudaTrace, RandomScenesAgainstBruteForce) {
     REQUIRE_GPU();
     for (uint32_t seed : {21u, 22u, 23u})
@@ -204,6 +231,7 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
             cuda::attach_cwbvh(d);
             cuda::attach_backtrack_keys(d);
             cuda::attach_bvh4(d);
+            cuda::attach_mtbvh(d);
             check_all_kernels(m, d.view(), rays, ref, spec + " lbvh");
             // And on the CPU's SAH tree.
             BuildConfig sah;
@@ -213,6 +241,7 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
             cuda::attach_cwbvh(ds);
             cuda::attach_backtrack_keys(ds);
             cuda::attach_bvh4(ds);
+            cuda::attach_mtbvh(ds);
             check_all_kernels(m, ds.view(), rays, ref, spec + " sah");
             // And on the CPU's spatial-split tree (a triangle in several leaves).
             BuildConfig sb;
@@ -223,6 +252,7 @@ TEST(CudaTrace, RandomScenesAgainstBruteForce) {
             cuda::attach_cwbvh(dsb);
             cuda::attach_backtrack_keys(dsb);
             cuda::attach_bvh4(dsb);
+            cuda::attach_mtbvh(dsb);
             check_all_kernels(m, dsb.view(), rays, ref, spec + " sbvh");
         }
 }
@@ -250,11 +280,13 @@ TEST(CudaTrace, StacklessKernelsTraceDeepTrees) {
         dh.reserve(sizeof(Hit) * rays.size());
         if (levels <= 65) cuda::attach_backtrack_keys(d);  // 64-bit path keys
         cuda::attach_bvh4(d);  // three levels to a 4-wide one here: the stack takes them all
+        cuda::attach_mtbvh(d);
         ASSERT_LE(d.quad_depth, bvh4_max_depth);
-        for (const char* k : {"aila_bvh4_ww", "aila_bvh4_ww_cull", "stackless_np", "stackless_df", "stackless_afra",
-                              "stackless_afra_df", "stackless_afra_ww", "stackless_afra_ww_df", "stackless_binder_ww",
-                              "stackless_binder_ww_df", "stackless_binder_sp_df", "stackless_binder_packet",
-                              "stackless_binder_aila", "stackless_binder_aila_df"}) {
+        for (const char* k :
+             {"aila_bvh4_ww", "aila_bvh4_ww_cull", "stackless_np", "stackless_df", "stackless_afra",
+              "stackless_afra_df", "stackless_afra_ww", "stackless_afra_ww_df", "stackless_binder_ww",
+              "stackless_binder_ww_df", "stackless_binder_sp_df", "stackless_binder_packet", "stackless_binder_aila",
+              "stackless_binder_aila_df", "stackless_hachisuka", "stackless_hachisuka_df"}) {
             SCOPED_TRACE(std::string(k) + (comb ? ", comb" : ", caterpillar") + " of depth " + std::to_string(levels));
             const bool afra = std::string(k).rfind("stackless_afra", 0) == 0;
             const bool binder = std::string(k).rfind("stackless_binder", 0) == 0;
@@ -312,6 +344,7 @@ TEST(CudaTrace, ConcurrentStreams) {
         cuda::attach_cwbvh(j->d);
         cuda::attach_backtrack_keys(j->d);
         cuda::attach_bvh4(j->d);
+        cuda::attach_mtbvh(j->d);
         upload(j->dr, j->rays);
         j->dh.reserve(sizeof(Hit) * j->rays.size());
         GROVE_CUDA_CHECK(cudaStreamCreateWithFlags(&j->s, cudaStreamNonBlocking));
@@ -475,6 +508,7 @@ TEST(CudaTrace, StandardScenesAtTheirViews) {
         cuda::attach_cwbvh(d);
         cuda::attach_backtrack_keys(d);
         cuda::attach_bvh4(d);
+        cuda::attach_mtbvh(d);
         for (size_t v = 0; v < s.views.size(); ++v) {
             const auto primary = generate_primary_rays(make_camera(s.views[v], w, h, s.near_t, s.far_t));
             std::vector<Hit> ph(primary.size());

@@ -9,6 +9,7 @@
 #include "grove/grove.hpp"
 #include "src/core/bvh4.hpp"
 #include "src/core/cwbvh.hpp"
+#include "src/core/mtbvh.hpp"
 #include "src/core/stackless_afra.hpp"
 #include "src/core/stackless_binder.hpp"
 #include "src/core/traverse.hpp"
@@ -507,6 +508,84 @@ TEST(Traverse, Bvh4CollapseKeepsEveryLeafOnce) {
     }
 }
 
+// The threaded trees: per octant every node of the binary tree once (the empty padding leaf
+// aside), a parent before its children, the near child of the split axis first, skip links to
+// the end of the subtree, and each entry's planes its box's in the octant's order.
+TEST(Traverse, MtbvhThreadsEveryNodeOnce) {
+    for (const Mesh& m : {generate_hairball(5000, 3), generate_terrain(3), generate_soup(7, 2), generate_soup(1, 2)}) {
+        for (Builder builder : {Builder::lbvh, Builder::sbvh}) {
+            BuildConfig cfg;
+            cfg.builder = builder;
+            const HostBvh b = build_bvh_cpu(m.view(), cfg);
+            const HostMtbvh t = thread_mtbvh(b.view());
+            ASSERT_EQ(t.nodes.size(), 8 * static_cast<size_t>(t.entry_count));
+            std::vector<int32_t> leaves2;
+            for (const BvhNode& n : b.nodes)
+                for (int k = 0; k < 2; ++k)
+                    if (is_leaf_ref(n.child[k]) && leaf_count(n.child[k]) > 0) leaves2.push_back(n.child[k]);
+            std::sort(leaves2.begin(), leaves2.end());
+            EXPECT_EQ(t.entry_count, static_cast<int32_t>(b.nodes.size() + leaves2.size() + 1)) << m.name;
+            for (int o = 0; o < 8; ++o) {
+                SCOPED_TRACE(m.name + " octant " + std::to_string(o));
+                const MtbvhNode* e = t.nodes.data() + static_cast<size_t>(o) * t.entry_count;
+                // Replays the tree in its order, near child first, and checks the entries against it.
+                int32_t at = 0;
+                std::vector<int32_t> leaves;
+                struct Item {
+                    int32_t ref;
+                    Aabb box;
+                    int32_t ends = -1;  // >= 0: no node, the end of that entry's subtree
+                };
+                const BvhNode& r = b.nodes[0];
+                std::vector<Item> todo{{0, merge(child_box(r, 0), child_box(r, 1))}};
+                while (!todo.empty()) {
+                    const Item it = todo.back();
+                    todo.pop_back();
+                    if (it.ends >= 0) {
+                        const int32_t want = at == t.entry_count - 1 ? done_ref : o * t.entry_count + at;
+                        EXPECT_EQ(e[it.ends].ref, want) << "entry " << it.ends << "'s skip link";
+                        continue;
+                    }
+                    ASSERT_LT(at, t.entry_count);
+                    const MtbvhNode& n = e[at];
+                    const Aabb& x = it.box;
+                    EXPECT_EQ(n.near_x, o & 1 ? x.hi.x : x.lo.x);
+                    EXPECT_EQ(n.far_x, o & 1 ? x.lo.x : x.hi.x);
+                    EXPECT_EQ(n.near_y, o & 2 ? x.hi.y : x.lo.y);
+                    EXPECT_EQ(n.far_y, o & 2 ? x.lo.y : x.hi.y);
+                    EXPECT_EQ(n.near_z, o & 4 ? x.hi.z : x.lo.z);
+                    EXPECT_EQ(n.far_z, o & 4 ? x.lo.z : x.hi.z);
+                    if (is_leaf_ref(it.ref)) {
+                        EXPECT_EQ(n.ref, it.ref);
+                        leaves.push_back(it.ref);
+                    } else {
+                        ASSERT_GT(n.ref, o * t.entry_count + at);
+                        todo.push_back({0, {}, at});
+                        const BvhNode& bn = b.nodes[it.ref];
+                        const int axis = axis_of(bn.axis_info), low = low_child_is_1(bn.axis_info) ? 1 : 0;
+                        const int first = (o >> axis) & 1 ? 1 - low : low;
+                        for (int k : {1 - first, first})  // the near child on top
+                            if (!(is_leaf_ref(bn.child[k]) && leaf_count(bn.child[k]) == 0))
+                                todo.push_back({bn.child[k], child_box(bn, k)});
+                    }
+                    ++at;
+                }
+                EXPECT_EQ(at, t.entry_count - 1);  // and the end entry
+                EXPECT_EQ(e[at].ref, done_ref);
+                const Ray any{
+                    {0, 0, 0}, 0, {o & 1 ? -1.0f : 1.0f, o & 2 ? -1.0f : 1.0f, o & 4 ? -1.0f : 1.0f}, INFINITY};
+                EXPECT_FALSE(mtbvh_box(make_ray_box_pre(any), e[at], 0.0f, INFINITY)) << "the end entry's box is hit";
+                std::sort(leaves.begin(), leaves.end());
+                EXPECT_EQ(leaves, leaves2);
+            }
+        }
+    }
+    EXPECT_THROW(thread_mtbvh(BvhView{}), Error);
+    HostBvh loop = build_bvh_cpu(generate_soup(50, 1).view());
+    loop.nodes[1].child[0] = 1;  // a node that is its own child
+    EXPECT_THROW(thread_mtbvh(loop.view()), Error);
+}
+
 TEST(Traverse, ChildBoxTestMatchesScalar) {
     std::mt19937 rng(7);
     std::uniform_real_distribution<float> u(-10.0f, 10.0f);
@@ -770,8 +849,9 @@ TEST(Traverse, StacklessKernelsTraceDeepTrees) {
         std::vector<Hit> ref(rays.size()), got(rays.size()), any(rays.size());
         const int64_t nr = static_cast<int64_t>(rays.size());
         trace_brute_force(m.view(), rays.data(), ref.data(), nr, false);
-        for (CpuKernel k : {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder,
-                            CpuKernel::stackless_binder_packet, CpuKernel::stackless_binder_aila}) {
+        for (CpuKernel k :
+             {CpuKernel::stackless, CpuKernel::stackless_afra, CpuKernel::stackless_binder,
+              CpuKernel::stackless_binder_packet, CpuKernel::stackless_binder_aila, CpuKernel::stackless_hachisuka}) {
             if ((k == CpuKernel::stackless_binder || k == CpuKernel::stackless_binder_packet) &&
                 afra_edges_needed(levels) > binder_max_edges)
                 continue;

@@ -25,7 +25,8 @@ inline constexpr CpuKernel all_cpu_kernels[] = {CpuKernel::stack,
                                                 CpuKernel::stackless_binder,
                                                 CpuKernel::gunther_packet,
                                                 CpuKernel::stackless_binder_packet,
-                                                CpuKernel::stackless_binder_aila};
+                                                CpuKernel::stackless_binder_aila,
+                                                CpuKernel::stackless_hachisuka};
 
 inline std::optional<std::string> scenes_dir() { return find_standard_scenes(); }
 

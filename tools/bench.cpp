@@ -118,6 +118,7 @@ public:
         BuildStats st;
         bvh_ = build_bvh_cpu(mesh_, cfg, &st);
         bvh4_.nodes.clear();
+        mt_.nodes.clear();
         keys_.slots.clear();
         return {st.stages_ms, st.total_ms, st.bvh};
     }
@@ -160,6 +161,7 @@ public:
     double trace_ms(const std::string& kernel, bool any_hit, bool /*fresh*/) override {
         const CpuKernel k = parse_cpu_kernel(kernel);
         if (k == CpuKernel::stack_bvh4 && bvh4_.nodes.empty()) bvh4_ = collapse_bvh4(bvh_.view());  // untimed
+        if (k == CpuKernel::stackless_hachisuka && mt_.nodes.empty()) mt_ = thread_mtbvh(bvh_.view());  // untimed
         if (uses_backtrack_keys(k) && keys_.slots.empty()) keys_ = build_backtrack_keys(bvh_.view());
         if ((k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) && bvh_.wide.nodes.empty()) {  // untimed
             const auto c0 = std::chrono::steady_clock::now();
@@ -169,6 +171,7 @@ public:
         BvhView v = bvh_.view();
         if (uses_backtrack_keys(k)) v.keys = keys_.view();
         if (k == CpuKernel::stack_bvh4) v.quad = bvh4_.view();
+        if (k == CpuKernel::stackless_hachisuka) v.mt = mt_.view();
         const auto t0 = std::chrono::steady_clock::now();
         trace_cpu(v, rays_.data(), hits_.data(), static_cast<int64_t>(rays_.size()), any_hit, k);
         return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -185,6 +188,7 @@ private:
     MeshView mesh_;
     HostBvh bvh_;
     HostBvh4 bvh4_;
+    HostMtbvh mt_;            // stackless_hachisuka's threaded trees, on first use (untimed)
     HostBacktrackKeys keys_;  // stackless_binder's table, built on first use (untimed)
     double collapse_ms_ = 0;
     std::vector<Ray> primary_, rays_, base_;  // base_: the generated order, once sorted

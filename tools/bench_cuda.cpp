@@ -120,6 +120,13 @@ public:
             cuda::attach_bvh4(bvh_);
             fmt::print(stderr, "  4-wide collapse (host): {} nodes, depth {}\n", bvh_.quad_node_count, bvh_.quad_depth);
         }
+        if (cuda::kernel_needs_mtbvh(kernel) && !bvh_.has_mtbvh()) {  // once per tree, untimed
+            const auto t0 = std::chrono::steady_clock::now();
+            cuda::attach_mtbvh(bvh_);
+            thread_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+            fmt::print(stderr, "  threaded trees (host): 8 x {} entries, {:.1f} MiB, {:.1f} ms\n", bvh_.mt_entry_count,
+                       8.0 * sizeof(MtbvhNode) * bvh_.mt_entry_count / (1 << 20), thread_ms_);
+        }
         if (cuda::kernel_needs_cwbvh(kernel) && !bvh_.has_cwbvh()) {  // once per tree, untimed
             const auto t0 = std::chrono::steady_clock::now();
             cuda::attach_cwbvh(bvh_, stream_);
@@ -195,6 +202,8 @@ public:
             j["cwbvh"] = {{"nodes", bvh_.wide_node_count}, {"depth", bvh_.wide_depth}, {"collapse_wall_ms", collapse_ms_}};
         if (cuda::kernel_needs_bvh4(kernel) && bvh_.has_bvh4())
             j["bvh4"] = {{"nodes", bvh_.quad_node_count}, {"depth", bvh_.quad_depth}};
+        if (cuda::kernel_needs_mtbvh(kernel) && bvh_.has_mtbvh())  // threading is not timed
+            j["mtbvh"] = {{"entries", bvh_.mt_entry_count}, {"octants", 8}, {"thread_wall_ms", thread_ms_}};
         return j;
     }
 
@@ -228,6 +237,7 @@ private:
     cuda::BuildWorkspace ws_;
     cuda::DeviceBvh bvh_;
     double collapse_ms_ = 0;
+    double thread_ms_ = 0;  // attach_mtbvh, wall clock
     cuda::DeviceBuffer primary_, phits_, rays_, hits_, scratch_, flush_;
     cuda::DeviceBuffer base_, order_, sort_scratch_, unsorted_hits_;  // the reorders'
     bool reordered_ = false;

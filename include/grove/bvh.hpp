@@ -119,6 +119,32 @@ struct Bvh4View {
     int32_t depth = 0;  // longest root-to-leaf path in 4-wide nodes
 };
 
+// A multiple threaded BVH (Smits 1998's skip links; one threaded tree per direction class as
+// Hachisuka 2015; here one per direction octant, children in Hapala et al. 2011's order: the
+// split axis's near child first). Every node of the binary tree, leaves included, is an entry
+// with its own box, in depth-first order, so a ray that hits an inner entry goes on to the next
+// entry and one that misses it skips to `ref`, the entry after its subtree (an index into all
+// eight trees' entries, so a walk needs no octant base), or 0x7fffffff (done_ref) where no
+// entry follows. ref < 0: a leaf (the binary tree's leaf reference into its tris), followed by
+// the next entry either way; after the last leaf comes an end entry, whose box no ray hits and
+// whose ref is done_ref, so a walk ends on a constant, not on a bound it keeps. The
+// box is stored as the octant's near planes then far planes (its lo or hi per axis, by the
+// direction's sign there), so the slab test needs no min/max to order them. Two 16-byte loads.
+struct alignas(16) MtbvhNode {
+    float near_x, near_y, near_z, far_x;
+    float far_y, far_z;
+    int32_t ref;
+    int32_t pad;
+};
+static_assert(sizeof(MtbvhNode) == 32, "MtbvhNode is 32 bytes");
+
+// Eight threaded trees of entry_count entries each (the end entry included), octant o's (bit
+// k: the direction's sign bit on axis k) from entry o * entry_count, its root.
+struct MtbvhView {
+    const MtbvhNode* nodes = nullptr;
+    int32_t entry_count = 0;
+};
+
 // What kernels take by value. The root is node 0. Works for host and device memory alike.
 // `wide` is the tree's 8-wide collapse when one is attached (attach_cwbvh), else empty; only
 // the cwbvh kernels read it.
@@ -146,6 +172,7 @@ struct BvhView {
     CwbvhView wide{};
     Bvh4View quad{};       // the aila_bvh4 kernels' 4-wide collapse, when attached
     BacktrackKeys keys{};  // the stackless_binder kernels' table, when attached
+    MtbvhView mt{};        // the stackless_hachisuka kernels' threaded trees, when attached
 };
 
 // lbvh: Karras 2012 (CPU or GPU); sah: binned SAH (CPU); sbvh: binned SAH with spatial splits,

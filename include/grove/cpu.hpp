@@ -34,6 +34,8 @@ void validate_bvh(const BvhView& bvh, const MeshView& mesh, bool spatial_splits 
 // (bvh.keys, else built per call) instead of the parent links; trees of up to 65 levels.
 // stackless_binder_aila: the same state in Aila & Laine's while-while step, leaves as nodes of
 // the path (the GPU kernel of that name); trees of up to 64 levels.
+// stackless_hachisuka: the multiple threaded BVH's walk (bvh.mt, else threaded per call): one
+// box a step and one index of state; the GPU kernels of that name.
 // gunther_packet, stackless_binder_packet: packets of 32 consecutive rays walking the tree
 // together (src/core/packet.hpp, the GPU's warp kernels of those names run in a loop), with a
 // packet stack or stackless with Binder & Keller's keys.
@@ -48,7 +50,8 @@ enum class CpuKernel {
     stackless_binder,
     gunther_packet,
     stackless_binder_packet,
-    stackless_binder_aila
+    stackless_binder_aila,
+    stackless_hachisuka
 };
 const char* to_string(CpuKernel k);
 // The kernels that backtrack through Binder & Keller's key table (bvh.keys, else built per call).
@@ -83,6 +86,22 @@ struct HostBvh4 {
 HostBvh4 collapse_bvh4(const BvhView& bvh);
 // The `stack_bvh4` kernel: tris are the binary tree's (bvh.tris of the tree it was collapsed from).
 void trace_cpu_bvh4(const Bvh4View& bvh4, const PackedTri* tris, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
+
+// The multiple threaded BVH of a binary tree (MtbvhNode, MtbvhView): its nodes, leaves
+// included, in depth-first order once per direction octant, near child first by the split axis.
+// Eight entries of 32 bytes per node: 16x the binary tree's node memory. Throws grove::Error for
+// a tree whose links reach a node twice or leave the node range.
+struct HostMtbvh {
+    std::vector<MtbvhNode> nodes;  // 8 * entry_count
+    int32_t entry_count = 0;
+    MtbvhView view() const {
+        if (nodes.empty()) return {};
+        return {nodes.data(), entry_count};
+    }
+};
+HostMtbvh thread_mtbvh(const BvhView& bvh);
+// The `stackless_hachisuka` kernel: tris are the binary tree's.
+void trace_cpu_mtbvh(const MtbvhView& mt, const PackedTri* tris, const Ray* rays, Hit* hits, int64_t n, bool any_hit);
 
 // The compressed 8-wide tree of Ylitie et al. 2017 (CwbvhNode), collapsed on the host from a
 // binary tree; attach_cwbvh stores it in bvh.wide, where the ylitie_cwbvh kernels find it.

@@ -82,6 +82,7 @@ public:
     bool has_cwbvh() const { return wide_node_count > 0; }
     bool has_backtrack_keys() const { return key_slot_count > 0; }
     bool has_bvh4() const { return quad_node_count > 0; }
+    bool has_mtbvh() const { return mt_entry_count > 0; }
 
     DeviceBuffer nodes, tris;
     int32_t node_count = 0, tri_count = 0, depth = 0;
@@ -89,6 +90,8 @@ public:
     int32_t wide_node_count = 0, wide_tri_count = 0, wide_depth = 0;
     DeviceBuffer quad_nodes;  // attach_bvh4
     int32_t quad_node_count = 0, quad_depth = 0;
+    DeviceBuffer mt_nodes;  // attach_mtbvh: 8 * mt_entry_count entries
+    int32_t mt_entry_count = 0;
     DeviceBuffer key_slots;  // attach_backtrack_keys
     uint32_t key_slot_count = 0;
     int32_t key_shift = 64;
@@ -110,6 +113,14 @@ bool kernel_needs_backtrack_keys(const std::string& kernel);
 // uploads drop it.
 void attach_bvh4(DeviceBvh& bvh);
 bool kernel_needs_bvh4(const std::string& kernel);
+// The multiple threaded BVH for the stackless_hachisuka kernels (thread_mtbvh's, entry for
+// entry): threaded on the host from a download of the nodes, then uploaded (synchronous; 256
+// bytes per binary node). Builds and uploads drop it.
+void attach_mtbvh(DeviceBvh& bvh);
+bool kernel_needs_mtbvh(const std::string& kernel);
+// Attaches whatever `kernel` traverses besides the binary tree (attach_cwbvh, attach_bvh4,
+// attach_mtbvh, attach_backtrack_keys) unless it is there already.
+void attach_for_kernel(DeviceBvh& bvh, const std::string& kernel, cudaStream_t stream = nullptr);
 
 // Reusable scratch of the builders: allocation happens in reserve(), never inside build().
 class BuildWorkspace {

@@ -478,9 +478,9 @@ struct PyBvh {
             return v;
         }
 #if GROVE_WITH_CUDA
-        if (where.cuda && cuda::kernel_needs_bvh4(kernel)) {
+        if (where.cuda && (cuda::kernel_needs_bvh4(kernel) || cuda::kernel_needs_mtbvh(kernel))) {
             std::lock_guard<std::mutex> lock(wide_mutex);
-            if (!dev->has_bvh4()) cuda::attach_bvh4(*dev);
+            cuda::attach_for_kernel(*dev, kernel);
             return view();
         }
 #endif
@@ -500,6 +500,12 @@ struct PyBvh {
     }
     mutable HostCwbvh host_wide;
     mutable HostBacktrackKeys host_keys;
+    mutable HostMtbvh host_mt;  // stackless_hachisuka on the CPU: threaded on first use
+    const HostMtbvh& mtbvh() const {
+        std::lock_guard<std::mutex> lock(wide_mutex);
+        if (host_mt.nodes.empty()) host_mt = thread_mtbvh(host.view());
+        return host_mt;
+    }
     mutable HostBvh4 host_bvh4;  // stack_bvh4 on the CPU: collapsed on first use
     const HostBvh4& bvh4() const {
         std::lock_guard<std::mutex> lock(wide_mutex);
@@ -653,6 +659,7 @@ void trace_host(const PyBvh& b, const Ray* rays, Hit* hits, int64_t n, bool any_
     const CpuKernel k = kernel.empty() ? default_cpu_kernel : parse_cpu_kernel(kernel);
     BvhView v = b.view_for(kernel);
     if (k == CpuKernel::stack_bvh4) v.quad = b.bvh4().view();
+    if (k == CpuKernel::stackless_hachisuka) v.mt = b.mtbvh().view();
     trace_cpu(v, rays, hits, n, any_hit, k);
 }
 

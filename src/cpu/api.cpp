@@ -33,7 +33,8 @@ std::vector<std::string> kernel_names(Device d) {
             "ylitie_cwbvh_nearest",
             "gunther_packet",
             "stackless_binder_packet",
-            "stackless_binder_aila"};
+            "stackless_binder_aila",
+            "stackless_hachisuka"};
 }
 
 namespace {
@@ -44,6 +45,8 @@ struct CpuAccel final : Accel::Impl {
     mutable HostBvh4 bvh4;  // collapsed on first use of stack_bvh4
     mutable std::once_flag wide_once;
     mutable HostCwbvh wide;  // collapsed on first use of ylitie_cwbvh
+    mutable std::once_flag mt_once;
+    mutable HostMtbvh mt;  // threaded on first use of stackless_hachisuka
     mutable std::once_flag keys_once;
     mutable HostBacktrackKeys keys;  // built on first use of stackless_binder
     HostBvh host_bvh() const override { return bvh; }
@@ -57,6 +60,10 @@ struct CpuAccel final : Accel::Impl {
         if (k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) {
             std::call_once(wide_once, [&] { wide = collapse_cwbvh(v); });
             v.wide = wide.view();
+        }
+        if (k == CpuKernel::stackless_hachisuka) {
+            std::call_once(mt_once, [&] { mt = thread_mtbvh(v); });
+            v.mt = mt.view();
         }
         if (uses_backtrack_keys(k)) {
             std::call_once(keys_once, [&] { keys = build_backtrack_keys(v); });

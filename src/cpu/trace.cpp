@@ -27,6 +27,8 @@ const char* to_string(CpuKernel k) {
         case CpuKernel::stackless_binder_packet: return "stackless_binder_packet";
         case CpuKernel::stackless_binder_aila:
             return "stackless_binder_aila";
+        case CpuKernel::stackless_hachisuka:
+            return "stackless_hachisuka";
         default: return "stack";
     }
 }
@@ -41,10 +43,12 @@ CpuKernel parse_cpu_kernel(const std::string& s) {
     if (s == "gunther_packet") return CpuKernel::gunther_packet;
     if (s == "stackless_binder_packet") return CpuKernel::stackless_binder_packet;
     if (s == "stackless_binder_aila") return CpuKernel::stackless_binder_aila;
+    if (s == "stackless_hachisuka") return CpuKernel::stackless_hachisuka;
     if (s == "brute" || s == "brute_force") return CpuKernel::brute_force;
     throw Error("unknown CPU kernel '" + s +
                 "' (expected stack, stackless_hapala, stackless_afra, stackless_binder, stack_bvh4, ylitie_cwbvh, "
-                "ylitie_cwbvh_nearest, gunther_packet, stackless_binder_packet, stackless_binder_aila or brute_force)");
+                "ylitie_cwbvh_nearest, gunther_packet, stackless_binder_packet, stackless_binder_aila, "
+                "stackless_hachisuka or brute_force)");
 }
 
 void validate_rays(const Ray* rays, int64_t n) {
@@ -65,6 +69,13 @@ void trace_cpu(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, bool a
             trace_cpu_bvh4(bvh.quad, bvh.tris, rays, hits, n, any_hit);
         else
             trace_cpu_bvh4(collapse_bvh4(bvh).view(), bvh.tris, rays, hits, n, any_hit);
+        return;
+    }
+    if (kernel == CpuKernel::stackless_hachisuka) {  // the attached threaded trees, else threaded per call
+        if (bvh.mt.nodes)
+            trace_cpu_mtbvh(bvh.mt, bvh.tris, rays, hits, n, any_hit);
+        else
+            trace_cpu_mtbvh(thread_mtbvh(bvh).view(), bvh.tris, rays, hits, n, any_hit);
         return;
     }
     if (kernel == CpuKernel::ylitie_cwbvh || kernel == CpuKernel::ylitie_cwbvh_nearest) {

@@ -12,7 +12,7 @@ struct CudaAccel final : Accel::Impl {
     cuda::DeviceMesh mesh;
     mutable cuda::DeviceBvh bvh;
     mutable cuda::DeviceBuffer rays, hits;
-    mutable std::mutex wide_mutex;  // bvh.wide is attached on first use of a CWBVH kernel
+    mutable std::mutex wide_mutex;  // the other trees are attached on first use of a kernel that needs one
 
     CudaAccel(const Mesh& m, const BuildConfig& cfg) : mesh(m.view()) {
         if (is_cpu_builder(cfg.builder)) {
@@ -29,17 +29,9 @@ struct CudaAccel final : Accel::Impl {
         if (n <= 0) return;
         rays.reserve(sizeof(Ray) * n);
         hits.reserve(sizeof(Hit) * n);
-        if (cuda::kernel_needs_cwbvh(kernel)) {
+        {
             std::lock_guard<std::mutex> lock(wide_mutex);
-            if (!bvh.has_cwbvh()) cuda::attach_cwbvh(bvh);
-        }
-        if (cuda::kernel_needs_bvh4(kernel)) {
-            std::lock_guard<std::mutex> lock(wide_mutex);
-            if (!bvh.has_bvh4()) cuda::attach_bvh4(bvh);
-        }
-        if (cuda::kernel_needs_backtrack_keys(kernel)) {
-            std::lock_guard<std::mutex> lock(wide_mutex);
-            if (!bvh.has_backtrack_keys()) cuda::attach_backtrack_keys(bvh);
+            cuda::attach_for_kernel(bvh, kernel);
         }
         GROVE_CUDA_CHECK(cudaMemcpy(rays.data(), r, sizeof(Ray) * n, cudaMemcpyHostToDevice));
         cuda::trace(bvh.view(), rays.as<Ray>(), hits.as<Hit>(), n, any_hit, kernel);

@@ -114,6 +114,7 @@ BvhView DeviceBvh::view() const {
         v.wide = {wide_nodes.as<CwbvhNode>(), wide_tris.as<PackedTri>(), wide_node_count, wide_tri_count, wide_depth};
     if (key_slot_count > 0) v.keys = {key_slots.as<BkSlot>(), key_slot_count - 1, key_shift};
     if (quad_node_count > 0) v.quad = {quad_nodes.as<Bvh4Node>(), quad_node_count, quad_depth};
+    if (mt_entry_count > 0) v.mt = {mt_nodes.as<MtbvhNode>(), mt_entry_count};
     return v;
 }
 
@@ -164,6 +165,7 @@ void DeviceBvh::upload(const HostBvh& h) {
     upload_wide(*this, h.wide);
     key_slot_count = 0;  // described the old tree
     quad_node_count = 0;
+    mt_entry_count = 0;
 }
 
 void attach_bvh4(DeviceBvh& bvh) {
@@ -182,6 +184,30 @@ void attach_bvh4(DeviceBvh& bvh) {
         cudaMemcpy(bvh.quad_nodes.data(), q.nodes.data(), sizeof(Bvh4Node) * q.nodes.size(), cudaMemcpyHostToDevice));
     bvh.quad_node_count = static_cast<int32_t>(q.nodes.size());
     bvh.quad_depth = q.depth;
+}
+
+void attach_mtbvh(DeviceBvh& bvh) {
+    if (bvh.node_count <= 0) throw Error("attach_mtbvh: the tree has no nodes");
+    bvh.mt_entry_count = 0;
+    GROVE_CUDA_CHECK(cudaDeviceSynchronize());  // the tree may still be in the making on a stream
+    std::vector<BvhNode> nodes(bvh.node_count);
+    GROVE_CUDA_CHECK(
+        cudaMemcpy(nodes.data(), bvh.nodes.data(), sizeof(BvhNode) * nodes.size(), cudaMemcpyDeviceToHost));
+    BvhView v{};
+    v.nodes = nodes.data();
+    v.node_count = bvh.node_count;
+    const HostMtbvh m = thread_mtbvh(v);
+    bvh.mt_nodes.reserve(sizeof(MtbvhNode) * m.nodes.size());
+    GROVE_CUDA_CHECK(
+        cudaMemcpy(bvh.mt_nodes.data(), m.nodes.data(), sizeof(MtbvhNode) * m.nodes.size(), cudaMemcpyHostToDevice));
+    bvh.mt_entry_count = m.entry_count;
+}
+
+void attach_for_kernel(DeviceBvh& bvh, const std::string& kernel, cudaStream_t stream) {
+    if (kernel_needs_cwbvh(kernel) && !bvh.has_cwbvh()) attach_cwbvh(bvh, stream);
+    if (kernel_needs_bvh4(kernel) && !bvh.has_bvh4()) attach_bvh4(bvh);
+    if (kernel_needs_mtbvh(kernel) && !bvh.has_mtbvh()) attach_mtbvh(bvh);
+    if (kernel_needs_backtrack_keys(kernel) && !bvh.has_backtrack_keys()) attach_backtrack_keys(bvh, stream);
 }
 
 void attach_backtrack_keys(DeviceBvh& bvh, cudaStream_t stream) {

@@ -410,6 +410,7 @@ BuildStats build_lbvh(const MeshView& m, const BuildConfig& cfg, BuildWorkspace&
     out.wide_node_count = 0;  // the 8-wide tree and key table of the old tree go with it
     out.key_slot_count = 0;
     out.quad_node_count = 0;
+    out.mt_entry_count = 0;
     ws.reserve(m.triangle_count, cfg);
     // Output buffers grow here, outside the timed region.
     const int64_t slots = cfg.variant == LbvhVariant::fused_apetrei && cfg.builder == Builder::lbvh

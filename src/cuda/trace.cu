@@ -23,6 +23,7 @@ const KernelList& kernel_registry() {
         register_binder_kernels(k);
         register_packet_kernels(k);
         register_bvh4_kernels(k);
+        register_hachisuka_kernels(k);
         // The first is the default: Aila & Laine's dynamic fetch, the fastest kernel on every AO
         // and diffuse cell of the seed study's ten scenes and within 9% of the fastest binary
         // kernel on primary rays; 1.13-2.08x core_stack, the default before (H100, 2026-12-14).
@@ -51,6 +52,11 @@ bool kernel_needs_cwbvh(const std::string& kernel) {
 bool kernel_needs_bvh4(const std::string& kernel) {
     const KernelEntry* e = find_kernel(kernel);
     return e && e->needs_bvh4;
+}
+
+bool kernel_needs_mtbvh(const std::string& kernel) {
+    const KernelEntry* e = find_kernel(kernel);
+    return e && e->needs_mtbvh;
 }
 
 bool kernel_needs_backtrack_keys(const std::string& kernel) {
@@ -175,6 +181,9 @@ TraceLaunch trace(const BvhView& bvh, const Ray* rays, Hit* hits, int64_t n, boo
             throw Error("BVH4 depth " + std::to_string(bvh.quad.depth) + " exceeds the kernel's limit of " +
                         std::to_string(bvh4_max_depth) + "; use a stackless kernel");
     }
+    if (e->needs_mtbvh && (!bvh.mt.nodes || bvh.mt.entry_count <= 0))
+        throw Error(std::string("kernel ") + e->name +
+                    " walks the threaded trees: call grove::cuda::attach_mtbvh on the BVH first");
     if (e->needs_keys && (!bvh.keys.slots || bvh.keys.mask == 0))
         throw Error(std::string("kernel ") + e->name +
                     " backtracks through path keys: call grove::cuda::attach_backtrack_keys on the BVH first");

@@ -35,6 +35,7 @@ struct KernelEntry {
     bool needs_cwbvh = false;  // traverses bvh.wide (attach_cwbvh)
     bool needs_keys = false;   // backtracks through bvh.keys (attach_backtrack_keys)
     bool needs_bvh4 = false;   // traverses bvh.quad (attach_bvh4)
+    bool needs_mtbvh = false;  // walks bvh.mt (attach_mtbvh)
 };
 
 // The parameters of the binary-tree kernels that read no textures (Aila, Áfra, Binder), and the
@@ -64,6 +65,7 @@ void register_afra_kernels(KernelList& out);    // trace_afra.cu
 void register_binder_kernels(KernelList& out);  // trace_binder.cu
 void register_packet_kernels(KernelList& out);  // trace_packet.cu
 void register_bvh4_kernels(KernelList& out);    // trace_bvh4.cu
+void register_hachisuka_kernels(KernelList& out);  // trace_hachisuka.cu
 
 // Read-only loads through the non-coherent path, as four / three 16-byte loads.
 struct LdgNodeLoader {
