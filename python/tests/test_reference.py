@@ -104,7 +104,8 @@ def test_any_hit_matches_reference(device, case):
 
 
 CPU_KERNELS = ["stack", "stackless_hapala", "stack_bvh4", "ylitie_cwbvh", "ylitie_cwbvh_nearest", "stackless_afra",
-               "stackless_binder", "gunther_packet", "stackless_binder_packet", "stackless_binder_aila", "brute_force"]
+               "stackless_binder", "gunther_packet", "stackless_binder_packet", "stackless_binder_aila", "stackless_hachisuka",
+               "brute_force"]
 
 
 @given(case=cases(), kernel=st.sampled_from(CPU_KERNELS))

@@ -39,6 +39,12 @@ GROVE_HD bool mtbvh_box(const RayBoxPre& p, const MtbvhNode& n, float tmin, floa
     return span_begin(x0, y0, z0, tmin) <= span_end(x1, y1, z1, tmax) * box_far_scale;
 }
 
+// Where a ray's walk starts: the first entry after its octant's root. The root's box holds all
+// the others, so testing it would only cull rays that miss the whole scene; starting below it
+// costs those rays a step or two and saves every other ray one (of about 45 on conference's
+// primary rays). Every tree has an entry there: the root has a child with triangles.
+GROVE_HD int32_t mtbvh_start(const RayBoxPre& p, int32_t entry_count) { return mtbvh_octant(p) * entry_count + 1; }
+
 // Walks from entry i until an entry whose box the ray hits is a leaf: returns that leaf's
 // reference, i past it; 0 (no leaf reference) once the walk is done (i is done_ref). The loop
 // tests only its state, as Aila & Laine's inner loop: no exit from its middle, so the device
@@ -83,7 +89,7 @@ GROVE_HD Hit trace_stackless_hachisuka(const EntryLoader& load, int32_t entry_co
     const RayBoxPre bpre = make_ray_box_pre(ray);
     const RayTriPre tpre = make_ray_tri_pre(ray);
     Hit hit = miss_hit(ray);
-    int32_t i = mtbvh_octant(bpre) * entry_count;
+    int32_t i = mtbvh_start(bpre, entry_count);
     while (mtbvh_pass<AnyHit>(load, load_tri, i, ray, bpre, tpre, hit)) {
     }
     return hit;

@@ -55,7 +55,7 @@ __global__ void GROVE_TRACE_BOUNDS stackless_hachisuka_df_kernel(KParams p) {
     for (;;) {
         if (warp::refill_below(p.counter, p.n, warp::fetch_threshold, ray_index, exhausted)) {
             init_ray(r, load_ray(p.rays, ray_index));
-            entry = mtbvh_octant(r.bpre) * count;
+            entry = mtbvh_start(r.bpre, count);
         }
         if (!__any_sync(kFull, ray_index >= 0)) break;
         if (ray_index >= 0 && !mtbvh_pass<AnyHit>(ln, lt, entry, r.ray, r.bpre, r.tpre, r.hit)) {
