@@ -518,7 +518,7 @@ TEST(Traverse, MtbvhThreadsEveryNodeOnce) {
             cfg.builder = builder;
             const HostBvh b = build_bvh_cpu(m.view(), cfg);
             const HostMtbvh t = thread_mtbvh(b.view());
-            ASSERT_EQ(t.nodes.size(), 8 * static_cast<size_t>(t.entry_count) + 1);  // and the pad
+            ASSERT_EQ(t.nodes.size(), 8 * static_cast<size_t>(t.entry_count));
             std::vector<int32_t> leaves2;
             for (const BvhNode& n : b.nodes)
                 for (int k = 0; k < 2; ++k)

@@ -139,8 +139,7 @@ struct alignas(16) MtbvhNode {
 static_assert(sizeof(MtbvhNode) == 32, "MtbvhNode is 32 bytes");
 
 // Eight threaded trees of entry_count entries each (the end entry included), octant o's (bit
-// k: the direction's sign bit on axis k) from entry o * entry_count, its root, and after them
-// a pad entry (a walk may load one entry ahead of the one it tests).
+// k: the direction's sign bit on axis k) from entry o * entry_count, its root.
 struct MtbvhView {
     const MtbvhNode* nodes = nullptr;
     int32_t entry_count = 0;

@@ -92,7 +92,7 @@ void trace_cpu_bvh4(const Bvh4View& bvh4, const PackedTri* tris, const Ray* rays
 // Eight entries of 32 bytes per node: 16x the binary tree's node memory. Throws grove::Error for
 // a tree whose links reach a node twice or leave the node range.
 struct HostMtbvh {
-    std::vector<MtbvhNode> nodes;  // 8 * entry_count, and the pad entry
+    std::vector<MtbvhNode> nodes;  // 8 * entry_count
     int32_t entry_count = 0;
     MtbvhView view() const {
         if (nodes.empty()) return {};

@@ -48,33 +48,11 @@ GROVE_HD int32_t mtbvh_start(const RayBoxPre& p, int32_t entry_count) { return m
 // Walks from entry i until an entry whose box the ray hits is a leaf: returns that leaf's
 // reference, i past it; 0 (no leaf reference) once the walk is done (i is done_ref). The loop
 // tests only its state, as Aila & Laine's inner loop: no exit from its middle, so the device
-// keeps it a loop of its own.
-#ifndef GROVE_MTBVH_PAIRS
-#define GROVE_MTBVH_PAIRS 0
-#endif
-#if GROVE_MTBVH_PAIRS
-// GROVE_MTBVH_PAIRS=1: two entries a step, this one and the next (adjacent: their loads issue
-// together). Where this one is entered, the next is its first child, and the step goes on with
-// it; otherwise the next entry's test is wasted. Conference's primary rays: 30.7 steps instead
-// of 45.5 (one dependent load for every two levels of a descent), at about 47 SASS a step
-// instead of 27. Reads one entry past the last tree (thread_mtbvh's pad entry).
-template <class EntryLoader>
-GROVE_HD int32_t mtbvh_walk(const EntryLoader& load, int32_t& i, const RayBoxPre& p, float tmin, float tmax) {
-    int32_t leaf = 0;
-    while (i != done_ref && leaf == 0) {
-        const MtbvhNode a = load(i), b = load(i + 1);
-        const bool ha = mtbvh_box(p, a, tmin, tmax);
-        const bool hb = mtbvh_box(p, b, tmin, tmax);
-        const bool enter = ha && a.ref >= 0;
-        const int32_t next = enter ? i + 2 : i + 1;
-        const int32_t ref = enter ? b.ref : a.ref;
-        const bool hit = enter ? hb : ha;
-        leaf = hit && ref < 0 ? ref : 0;
-        i = hit ? next : (ref > next ? ref : next);
-    }
-    return leaf;
-}
-#else
+// keeps it a loop of its own (27 SASS a step on sm_90). Two forms lost on the GPU: the next
+// entry's load issued before this one's test (46 SASS a step, register copies; not run), and
+// two adjacent entries a step, the second taken where the first is entered (a descent waits on
+// one load per two levels: 30.7 steps instead of 45.5 on conference's primary rays, at 50 SASS
+// a step): primary rays within 1% of this form, AO -9%, diffuse -13% (H100, 2026-12-24).
 template <class EntryLoader>
 GROVE_HD int32_t mtbvh_walk(const EntryLoader& load, int32_t& i, const RayBoxPre& p, float tmin, float tmax) {
     int32_t leaf = 0;
@@ -91,7 +69,6 @@ GROVE_HD int32_t mtbvh_walk(const EntryLoader& load, int32_t& i, const RayBoxPre
     }
     return leaf;
 }
-#endif
 
 // Entries in host memory (the CPU kernel, the tests).
 struct DirectMtbvhLoader {

@@ -63,12 +63,12 @@ HostMtbvh thread_mtbvh(const BvhView& b) {
         const BvhNode& n = b.nodes[order[k]];
         size[order[k]] = 1 + entries(n.child[0]) + entries(n.child[1]);
     }
-    if (8 * (size[0] + 1) + 1 >= int64_t{done_ref})
+    if (8 * (size[0] + 1) >= int64_t{done_ref})
         throw Error("thread_mtbvh: the tree's " + std::to_string(size[0]) +
                     " entries, eight times over, exceed int32 entry indices");
     HostMtbvh out;
     out.entry_count = static_cast<int32_t>(size[0] + 1);  // and the end entry
-    out.nodes.resize(8 * static_cast<size_t>(out.entry_count) + 1);
+    out.nodes.resize(8 * static_cast<size_t>(out.entry_count));
     const Aabb root_box = merge(child_box(b.nodes[0], 0), child_box(b.nodes[0], 1));
     cpu::for_each_index(
         8,
@@ -99,7 +99,6 @@ HostMtbvh thread_mtbvh(const BvhView& b) {
             }
         },
         1);
-    out.nodes.back() = out.nodes[out.nodes.size() - 2];  // the pad: a copy of the last end entry
     return out;
 }
 
