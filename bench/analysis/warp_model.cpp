@@ -3,6 +3,8 @@
 // Records every ray's steps (node visits, triangles tested, backtracking loads) with the core
 // bodies, then replays warps of 32 lanes under a SIMT cost model: a warp pays for a code block
 // whenever any of its lanes runs it, the most expensive lane setting the price. It compares
+//   - the box and triangle tests per primary ray of the stack traversal and the threaded
+//     trees' walk (stackless_hachisuka);
 //   - per-ray traversal with a warp-packet traversal (one shared stack, a child entered when any
 //     lane hits it), on 32x1 rows and 8x4 tiles of primary rays;
 //   - the stack traversal, Afra's bitstack traversal (flag caches of 2, 3, 4 entries) and Binder
@@ -22,6 +24,7 @@
 
 #include "grove/grove.hpp"
 #include "src/core/bvh4.hpp"
+#include "src/core/mtbvh.hpp"
 #include "src/core/packet.hpp"
 #include "src/core/stackless_afra.hpp"
 #include "src/core/stackless_binder.hpp"
@@ -67,6 +70,21 @@ struct CountingTriLoader {
 void count_bvh4(const HostBvh4& q, const HostBvh& b, const Ray& ray, int& node_loads, int& tri_tests) {
     trace_bvh4_ww<false>(CountingBvh4Loader{q.nodes.data(), &node_loads}, CountingTriLoader{b.tris.data(), &tri_tests},
                          ray);
+}
+
+// A ray's box tests (entries loaded) and triangle tests through the threaded trees
+// (trace_stackless_hachisuka, the stackless_hachisuka kernels' body).
+struct CountingMtbvhLoader {
+    const MtbvhNode* nodes;
+    int* loads;
+    MtbvhNode operator()(int32_t i) const {
+        ++*loads;
+        return nodes[i];
+    }
+};
+void count_mtbvh(const HostMtbvh& t, const HostBvh& b, const Ray& ray, int& box_tests, int& tri_tests) {
+    trace_stackless_hachisuka<false>(CountingMtbvhLoader{t.nodes.data(), &box_tests}, t.entry_count,
+                                     CountingTriLoader{b.tris.data(), &tri_tests}, ray);
 }
 
 Steps record_stack(const HostBvh& b, const Ray& ray, int* node_loads = nullptr, int* tri_tests = nullptr) {
@@ -562,6 +580,20 @@ int main(int argc, char** argv) {
         std::printf("%s (%s tree, leaves of up to %d), view %d, %dx%d; one warp in %d\n\n", s.name.c_str(),
                     builder.c_str(), leaf, view, width, height, every);
 
+        {  // Box tests per ray: the stack traversal tests two a node, the threaded walk one an entry.
+            const HostMtbvh t = thread_mtbvh(b.view());
+            double stack_boxes = 0, stack_tris = 0, mt_boxes = 0, mt_tris = 0;
+            for (const Ray& r : primary) {
+                int nl = 0, tt = 0, mb = 0, mtt = 0;
+                record_stack(b, r, &nl, &tt);
+                count_mtbvh(t, b, r, mb, mtt);
+                stack_boxes += 2.0 * nl, stack_tris += tt, mt_boxes += mb, mt_tris += mtt;
+            }
+            const double n = static_cast<double>(primary.size());
+            std::printf("Primary rays, per ray: box / triangle tests, stack %.1f / %.1f, threaded trees "
+                        "(stackless_hachisuka) %.1f / %.1f\n\n",
+                        stack_boxes / n, stack_tris / n, mt_boxes / n, mt_tris / n);
+        }
         std::printf("Primary rays, per warp: per-ray traversal against a warp packet\n");
         std::printf("%-10s %20s %20s %20s %20s\n", "warp", "mean lane nodes/tris", "slowest lane",
                     "packet visits/rounds", "stackless packet");

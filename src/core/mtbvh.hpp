@@ -6,8 +6,9 @@
 // split axis's near child first, by the direction's sign on that axis), fixed per octant, so the
 // near and far planes are stored in the octant's order and the slab test orders nothing.
 // Against the binary tree's stack traversal (two boxes a step, ordered by entry distance) it
-// tests about as many boxes (conference: 46.4 against 47.4 per primary ray of view 0, with
-// 3.8 triangles against 4.0), at a step of half the instructions and no per-ray memory.
+// tests about as many boxes (conference's view 0: 45.5 against 47.5 per primary ray, with 3.8
+// triangles against 4.0, grove_warp_model), at a step of half the instructions and no per-ray
+// memory.
 #pragma once
 #include <cstdint>
 
