@@ -168,20 +168,32 @@ void DeviceBvh::upload(const HostBvh& h) {
     mt_entry_count = 0;
 }
 
-void attach_bvh4(DeviceBvh& bvh) {
-    if (bvh.node_count <= 0) throw Error("attach_bvh4: the tree has no nodes");
-    bvh.quad_node_count = 0;
-    GROVE_CUDA_CHECK(cudaDeviceSynchronize());  // the tree may still be in the making on a stream
-    std::vector<BvhNode> nodes(bvh.node_count);
+namespace {
+// The tree's nodes copied to the host, as a view, for the layouts made there (attach_bvh4,
+// attach_mtbvh). Waits for the device first: the tree may still be in the making on a stream.
+BvhView host_nodes(const DeviceBvh& bvh, std::vector<BvhNode>& nodes) {
+    GROVE_CUDA_CHECK(cudaDeviceSynchronize());
+    nodes.resize(bvh.node_count);
     GROVE_CUDA_CHECK(
         cudaMemcpy(nodes.data(), bvh.nodes.data(), sizeof(BvhNode) * nodes.size(), cudaMemcpyDeviceToHost));
     BvhView v{};
     v.nodes = nodes.data();
     v.node_count = bvh.node_count;
-    const HostBvh4 q = collapse_bvh4(v);
-    bvh.quad_nodes.reserve(sizeof(Bvh4Node) * q.nodes.size());
-    GROVE_CUDA_CHECK(
-        cudaMemcpy(bvh.quad_nodes.data(), q.nodes.data(), sizeof(Bvh4Node) * q.nodes.size(), cudaMemcpyHostToDevice));
+    return v;
+}
+template <class T>
+void upload_all(DeviceBuffer& to, const std::vector<T>& from) {
+    to.reserve(sizeof(T) * from.size());
+    GROVE_CUDA_CHECK(cudaMemcpy(to.data(), from.data(), sizeof(T) * from.size(), cudaMemcpyHostToDevice));
+}
+}  // namespace
+
+void attach_bvh4(DeviceBvh& bvh) {
+    if (bvh.node_count <= 0) throw Error("attach_bvh4: the tree has no nodes");
+    bvh.quad_node_count = 0;
+    std::vector<BvhNode> nodes;
+    const HostBvh4 q = collapse_bvh4(host_nodes(bvh, nodes));
+    upload_all(bvh.quad_nodes, q.nodes);
     bvh.quad_node_count = static_cast<int32_t>(q.nodes.size());
     bvh.quad_depth = q.depth;
 }
@@ -189,17 +201,9 @@ void attach_bvh4(DeviceBvh& bvh) {
 void attach_mtbvh(DeviceBvh& bvh) {
     if (bvh.node_count <= 0) throw Error("attach_mtbvh: the tree has no nodes");
     bvh.mt_entry_count = 0;
-    GROVE_CUDA_CHECK(cudaDeviceSynchronize());  // the tree may still be in the making on a stream
-    std::vector<BvhNode> nodes(bvh.node_count);
-    GROVE_CUDA_CHECK(
-        cudaMemcpy(nodes.data(), bvh.nodes.data(), sizeof(BvhNode) * nodes.size(), cudaMemcpyDeviceToHost));
-    BvhView v{};
-    v.nodes = nodes.data();
-    v.node_count = bvh.node_count;
-    const HostMtbvh m = thread_mtbvh(v);
-    bvh.mt_nodes.reserve(sizeof(MtbvhNode) * m.nodes.size());
-    GROVE_CUDA_CHECK(
-        cudaMemcpy(bvh.mt_nodes.data(), m.nodes.data(), sizeof(MtbvhNode) * m.nodes.size(), cudaMemcpyHostToDevice));
+    std::vector<BvhNode> nodes;
+    const HostMtbvh m = thread_mtbvh(host_nodes(bvh, nodes));
+    upload_all(bvh.mt_nodes, m.nodes);
     bvh.mt_entry_count = m.entry_count;
 }
 
