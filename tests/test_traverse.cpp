@@ -10,6 +10,7 @@
 #include "src/core/bvh4.hpp"
 #include "src/core/cwbvh.hpp"
 #include "src/core/mtbvh.hpp"
+#include "src/core/mtbvh_build.hpp"
 #include "src/core/stackless_afra.hpp"
 #include "src/core/stackless_binder.hpp"
 #include "src/core/traverse.hpp"
@@ -584,6 +585,49 @@ TEST(Traverse, MtbvhThreadsEveryNodeOnce) {
     HostBvh loop = build_bvh_cpu(generate_soup(50, 1).view());
     loop.nodes[1].child[0] = 1;  // a node that is its own child
     EXPECT_THROW(thread_mtbvh(loop.view()), Error);
+}
+
+// The device's per-node threading steps (attach_mtbvh), run here one node at a time, give the
+// host's trees entry for entry, on every builder's trees (the fused build's unused slot
+// included), and refuse broken trees.
+TEST(Traverse, MtbvhStepsEqualTheHostThreading) {
+    const auto steps = [](const HostBvh& b, int32_t max_edges, HostMtbvh& out) {
+        const int32_t n = static_cast<int32_t>(b.nodes.size());
+        std::vector<int32_t> sizes(static_cast<size_t>(n), 0);
+        for (int32_t i = 0; i < n; ++i)
+            if (!mtbvh_count_step(b.nodes.data(), n, max_edges, i, sizes.data())) return false;
+        out.entry_count = sizes[0] + 1;
+        out.nodes.assign(8 * static_cast<size_t>(out.entry_count), MtbvhNode{});
+        for (int o = 0; o < 8; ++o)
+            for (int32_t i = 0; i < n; ++i)
+                mtbvh_entry_step(b.nodes.data(), n, max_edges, sizes.data(), out.entry_count, o, i, out.nodes.data());
+        return true;
+    };
+    for (const Mesh& m : {generate_hairball(3000, 5), generate_terrain(5), generate_soup(7, 2), generate_soup(1, 2)}) {
+        BuildConfig lbvh, fused, sah, sbvh, ploc;
+        fused.variant = LbvhVariant::fused_apetrei;
+        sah.builder = Builder::sah;
+        sbvh.builder = Builder::sbvh;
+        ploc.builder = Builder::ploc;
+        for (const BuildConfig& cfg : {lbvh, fused, sah, sbvh, ploc}) {
+            SCOPED_TRACE(m.name + " " + to_string(cfg.builder) + " " + to_string(cfg.variant));
+            const HostBvh b = build_bvh_cpu(m.view(), cfg);
+            const HostMtbvh want = thread_mtbvh(b.view());
+            HostMtbvh got;
+            ASSERT_TRUE(steps(b, b.depth, got));
+            ASSERT_EQ(got.entry_count, want.entry_count);
+            ASSERT_EQ(got.nodes.size(), want.nodes.size());
+            EXPECT_EQ(0, std::memcmp(got.nodes.data(), want.nodes.data(), sizeof(MtbvhNode) * want.nodes.size()));
+        }
+    }
+    const Mesh m = generate_soup(60, 1);
+    const HostBvh b = build_bvh_cpu(m.view());
+    HostMtbvh out;
+    EXPECT_FALSE(steps(b, b.depth - 3, out)) << "a depth field too small";
+    HostBvh unlinked = b;
+    unlinked.nodes[unlinked.nodes[0].child[0] >= 0 ? unlinked.nodes[0].child[0] : unlinked.nodes[0].child[1]].parent =
+        -1;
+    EXPECT_FALSE(steps(unlinked, b.depth, out)) << "a child that does not link back";
 }
 
 TEST(Traverse, ChildBoxTestMatchesScalar) {

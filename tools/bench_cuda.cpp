@@ -122,10 +122,10 @@ public:
         }
         if (cuda::kernel_needs_mtbvh(kernel) && !bvh_.has_mtbvh()) {  // once per tree, untimed
             const auto t0 = std::chrono::steady_clock::now();
-            cuda::attach_mtbvh(bvh_);
+            cuda::attach_mtbvh(bvh_, stream_);
             thread_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-            fmt::print(stderr, "  threaded trees (host): 8 x {} entries, {:.1f} MiB, {:.1f} ms\n", bvh_.mt_entry_count,
-                       8.0 * sizeof(MtbvhNode) * bvh_.mt_entry_count / (1 << 20), thread_ms_);
+            fmt::print(stderr, "  threaded trees (device): 8 x {} entries, {:.1f} MiB, {:.1f} ms\n",
+                       bvh_.mt_entry_count, 8.0 * sizeof(MtbvhNode) * bvh_.mt_entry_count / (1 << 20), thread_ms_);
         }
         if (cuda::kernel_needs_cwbvh(kernel) && !bvh_.has_cwbvh()) {  // once per tree, untimed
             const auto t0 = std::chrono::steady_clock::now();

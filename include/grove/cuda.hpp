@@ -114,9 +114,11 @@ bool kernel_needs_backtrack_keys(const std::string& kernel);
 void attach_bvh4(DeviceBvh& bvh);
 bool kernel_needs_bvh4(const std::string& kernel);
 // The multiple threaded BVH for the stackless_hachisuka kernels (thread_mtbvh's, entry for
-// entry): threaded on the host from a download of the nodes, then uploaded (synchronous; 256
-// bytes per binary node). Builds and uploads drop it.
-void attach_mtbvh(DeviceBvh& bvh);
+// entry), threaded on the device by per-node steps (src/core/mtbvh_build.hpp: each inner node
+// climbs to the root for its entry count and its positions); synchronises the stream twice.
+// 256 bytes per binary node. Throws grove::Error for a broken tree or an unset depth. Builds
+// and uploads drop it.
+void attach_mtbvh(DeviceBvh& bvh, cudaStream_t stream = nullptr);
 bool kernel_needs_mtbvh(const std::string& kernel);
 // Attaches whatever `kernel` traverses besides the binary tree (attach_cwbvh, attach_bvh4,
 // attach_mtbvh, attach_backtrack_keys) unless it is there already.

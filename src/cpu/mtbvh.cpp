@@ -1,6 +1,8 @@
 // The multiple threaded BVH (MtbvhNode): the binary tree's nodes in depth-first order once per
 // direction octant, and the CPU's stackless_hachisuka over it, the body the GPU's kernels of
-// that name run (src/core/mtbvh.hpp).
+// that name run (src/core/mtbvh.hpp). The host threads the tree in one depth-first pass per
+// octant, which also checks it; the device's per-node steps (src/core/mtbvh_build.hpp,
+// attach_mtbvh) give the same entries.
 #include "src/core/mtbvh.hpp"
 
 #include <algorithm>
@@ -9,29 +11,10 @@
 
 #include "grove/cpu.hpp"
 #include "grove/error.hpp"
+#include "src/core/mtbvh_build.hpp"
 #include "src/cpu/parallel.hpp"
 
 namespace grove {
-namespace {
-
-// A leaf of no triangles (the padding of a one-leaf tree's root) gets no entry.
-bool is_empty_leaf(int32_t ref) { return is_leaf_ref(ref) && leaf_count(ref) == 0; }
-
-// The entry of a box in octant o: near planes (lo where the direction is non-negative) first.
-MtbvhNode make_entry(const Aabb& b, int o, int32_t ref) {
-    MtbvhNode e{};
-    e.near_x = o & 1 ? b.hi.x : b.lo.x;
-    e.far_x = o & 1 ? b.lo.x : b.hi.x;
-    e.near_y = o & 2 ? b.hi.y : b.lo.y;
-    e.far_y = o & 2 ? b.lo.y : b.hi.y;
-    e.near_z = o & 4 ? b.hi.z : b.lo.z;
-    e.far_z = o & 4 ? b.lo.z : b.hi.z;
-    e.ref = ref;
-    return e;
-}
-
-}  // namespace
-
 HostMtbvh thread_mtbvh(const BvhView& b) {
     if (!b.nodes || b.node_count <= 0) throw Error("thread_mtbvh: the tree has no nodes");
     // The inner nodes in an order that puts every parent before its children, each reached once.
@@ -57,7 +40,7 @@ HostMtbvh thread_mtbvh(const BvhView& b) {
     // Entries per subtree (the node and everything below it).
     std::vector<int64_t> size(static_cast<size_t>(b.node_count), 0);
     const auto entries = [&](int32_t ref) -> int64_t {
-        return is_leaf_ref(ref) ? (is_empty_leaf(ref) ? 0 : 1) : size[ref];
+        return is_leaf_ref(ref) ? (mtbvh_is_empty_leaf(ref) ? 0 : 1) : size[ref];
     };
     for (size_t k = order.size(); k-- > 0;) {
         const BvhNode& n = b.nodes[order[k]];
@@ -69,7 +52,7 @@ HostMtbvh thread_mtbvh(const BvhView& b) {
     HostMtbvh out;
     out.entry_count = static_cast<int32_t>(size[0] + 1);  // and the end entry
     out.nodes.resize(8 * static_cast<size_t>(out.entry_count));
-    const Aabb root_box = merge(child_box(b.nodes[0], 0), child_box(b.nodes[0], 1));
+    const Aabb root_box = mtbvh_root_box(b.nodes[0]);
     cpu::for_each_index(
         8,
         [&](int64_t oi) {
@@ -79,20 +62,18 @@ HostMtbvh thread_mtbvh(const BvhView& b) {
             MtbvhNode* e = out.nodes.data() + base;
             std::vector<int32_t> pos(static_cast<size_t>(b.node_count), 0);  // inner node -> its entry
             const auto link = [&](int32_t next) { return next == last ? done_ref : base + next; };
-            e[0] = make_entry(root_box, o, done_ref);
+            e[0] = mtbvh_make_entry(root_box, o, done_ref);
             const Aabb none{{INFINITY, INFINITY, INFINITY}, {-INFINITY, -INFINITY, -INFINITY}};  // every slab misses
-            e[last] = make_entry(none, o, done_ref);
+            e[last] = mtbvh_make_entry(none, o, done_ref);
             for (const int32_t n : order) {
                 const BvhNode& node = b.nodes[n];
-                const int axis = axis_of(node.axis_info);
-                const int low = low_child_is_1(node.axis_info) ? 1 : 0;
-                const int first = (o >> axis) & 1 ? 1 - low : low;
+                const int first = mtbvh_first_slot(node, o);
                 int32_t at = pos[n] + 1;
                 for (const int k : {first, 1 - first}) {
                     const int32_t c = node.child[k];
-                    if (is_empty_leaf(c)) continue;
+                    if (mtbvh_is_empty_leaf(c)) continue;
                     const int32_t next = at + static_cast<int32_t>(entries(c));
-                    e[at] = make_entry(child_box(node, k), o, is_leaf_ref(c) ? c : link(next));
+                    e[at] = mtbvh_make_entry(child_box(node, k), o, is_leaf_ref(c) ? c : link(next));
                     if (!is_leaf_ref(c)) pos[c] = at;
                     at = next;
                 }

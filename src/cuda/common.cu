@@ -6,6 +6,7 @@
 
 #include "grove/cpu.hpp"
 #include "grove/error.hpp"
+#include "src/core/mtbvh_build.hpp"
 #include "src/core/stackless_binder.hpp"
 #include "src/cuda/common.cuh"
 
@@ -198,19 +199,54 @@ void attach_bvh4(DeviceBvh& bvh) {
     bvh.quad_depth = q.depth;
 }
 
-void attach_mtbvh(DeviceBvh& bvh) {
+void attach_mtbvh(DeviceBvh& bvh, cudaStream_t stream) {
     if (bvh.node_count <= 0) throw Error("attach_mtbvh: the tree has no nodes");
+    if (bvh.depth <= 0) throw Error("attach_mtbvh: the tree's depth is unset");
     bvh.mt_entry_count = 0;
-    std::vector<BvhNode> nodes;
-    const HostMtbvh m = thread_mtbvh(host_nodes(bvh, nodes));
-    upload_all(bvh.mt_nodes, m.nodes);
-    bvh.mt_entry_count = m.entry_count;
+    // The per-node steps of src/core/mtbvh_build.hpp: entry counts, then the entries, one thread
+    // per inner node (and octant).
+    const int32_t n = bvh.node_count, max_edges = bvh.depth;
+    DeviceBuffer scratch(sizeof(int32_t) * (static_cast<size_t>(n) + 1));  // the counts, then a flag
+    int32_t* sizes = scratch.as<int32_t>();
+    int32_t* bad = sizes + n;
+    GROVE_CUDA_CHECK(cudaMemsetAsync(sizes, 0, sizeof(int32_t) * (static_cast<size_t>(n) + 1), stream));
+    const BvhNode* nodes = bvh.nodes.as<BvhNode>();
+    for_each_index(
+        n,
+        [=] __device__(int64_t i) {
+            if (!mtbvh_count_step(nodes, n, max_edges, static_cast<int32_t>(i), sizes)) atomicExch(bad, 1);
+        },
+        stream);
+    int32_t root = 0, broken = 0;
+    GROVE_CUDA_CHECK(cudaMemcpyAsync(&root, sizes, sizeof(int32_t), cudaMemcpyDeviceToHost, stream));
+    GROVE_CUDA_CHECK(cudaMemcpyAsync(&broken, bad, sizeof(int32_t), cudaMemcpyDeviceToHost, stream));
+    GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));
+    if (broken)
+        throw Error(
+            "attach_mtbvh: a child does not link back to its parent, the root has a parent, or the tree is "
+            "deeper than its depth field says");
+    const int64_t count = int64_t{root} + 1;  // and the end entry
+    if (root <= 0 || 8 * count >= int64_t{done_ref})
+        throw Error("attach_mtbvh: the tree's " + std::to_string(root) +
+                    " entries do not fit eight int32-indexed trees");
+    bvh.mt_nodes.reserve(sizeof(MtbvhNode) * 8 * static_cast<size_t>(count));
+    MtbvhNode* all = bvh.mt_nodes.as<MtbvhNode>();
+    const int32_t entries = static_cast<int32_t>(count);
+    for_each_index(
+        8 * int64_t{n},
+        [=] __device__(int64_t k) {
+            mtbvh_entry_step(nodes, n, max_edges, sizes, entries, static_cast<int>(k / n), static_cast<int32_t>(k % n),
+                             all);
+        },
+        stream);
+    GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));  // before the counts are freed
+    bvh.mt_entry_count = entries;
 }
 
 void attach_for_kernel(DeviceBvh& bvh, const std::string& kernel, cudaStream_t stream) {
     if (kernel_needs_cwbvh(kernel) && !bvh.has_cwbvh()) attach_cwbvh(bvh, stream);
     if (kernel_needs_bvh4(kernel) && !bvh.has_bvh4()) attach_bvh4(bvh);
-    if (kernel_needs_mtbvh(kernel) && !bvh.has_mtbvh()) attach_mtbvh(bvh);
+    if (kernel_needs_mtbvh(kernel) && !bvh.has_mtbvh()) attach_mtbvh(bvh, stream);
     if (kernel_needs_backtrack_keys(kernel) && !bvh.has_backtrack_keys()) attach_backtrack_keys(bvh, stream);
 }
 
