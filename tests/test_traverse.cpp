@@ -585,11 +585,19 @@ TEST(Traverse, MtbvhThreadsEveryNodeOnce) {
     HostBvh loop = build_bvh_cpu(generate_soup(50, 1).view());
     loop.nodes[1].child[0] = 1;  // a node that is its own child
     EXPECT_THROW(thread_mtbvh(loop.view()), Error);
+    HostBvh twice = build_bvh_cpu(generate_soup(50, 1).view());
+    const int32_t inner = twice.nodes[0].child[0] >= 0 ? twice.nodes[0].child[0] : twice.nodes[0].child[1];
+    ASSERT_GT(inner, 0);
+    twice.nodes[0].child[0] = twice.nodes[0].child[1] = inner;  // one child in both slots
+    EXPECT_THROW(thread_mtbvh(twice.view()), Error);
+    HostBvh shallow = build_bvh_cpu(generate_soup(50, 1).view());
+    shallow.depth = 2;  // deeper than its depth field
+    EXPECT_THROW(thread_mtbvh(shallow.view()), Error);
 }
 
-// The device's per-node threading steps (attach_mtbvh), run here one node at a time, give the
-// host's trees entry for entry, on every builder's trees (the fused build's unused slot
-// included), and refuse broken trees.
+// The per-node threading steps (attach_mtbvh's, and thread_mtbvh's on the CPU's threads), run here
+// one node at a time in order, give thread_mtbvh's trees entry for entry on every builder's trees
+// (the fused build's unused slot included), and refuse broken trees.
 TEST(Traverse, MtbvhStepsEqualTheHostThreading) {
     const auto steps = [](const HostBvh& b, int32_t max_edges, HostMtbvh& out) {
         const int32_t n = static_cast<int32_t>(b.nodes.size());

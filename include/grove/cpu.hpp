@@ -89,8 +89,10 @@ void trace_cpu_bvh4(const Bvh4View& bvh4, const PackedTri* tris, const Ray* rays
 
 // The multiple threaded BVH of a binary tree (MtbvhNode, MtbvhView): its nodes, leaves
 // included, in depth-first order once per direction octant, near child first by the split axis.
-// Eight entries of 32 bytes per node: 16x the binary tree's node memory. Throws grove::Error for
-// a tree whose links reach a node twice or leave the node range.
+// Eight entries of 32 bytes per node: 16x the binary tree's node memory. Threaded by per-node
+// steps (the device's, src/core/mtbvh_build.hpp), O(nodes x depth). Throws grove::Error for a tree
+// whose links leave the node range, do not link back or name a child twice, or that is deeper
+// than its depth field.
 struct HostMtbvh {
     std::vector<MtbvhNode> nodes;  // 8 * entry_count
     int32_t entry_count = 0;

@@ -460,58 +460,41 @@ struct PyBvh {
 #endif
         return host.view();
     }
-    // The view for a kernel: the 8-wide tree is collapsed on first use of a CWBVH kernel, the
-    // key table built on first use of a stackless_binder kernel.
+    // The view for a kernel, with what it traverses besides the tree made on first use: on the
+    // GPU by cuda::attach_for_kernel; on the CPU the key table, the 8-wide, 4-wide or threaded trees.
     mutable std::mutex wide_mutex;
     BvhView view_for(const std::string& kernel) const {
-        if (kernel.rfind("stackless_binder", 0) == 0) {
-            std::lock_guard<std::mutex> lock(wide_mutex);
+        std::lock_guard<std::mutex> lock(wide_mutex);
 #if GROVE_WITH_CUDA
-            if (where.cuda) {
-                if (!dev->has_backtrack_keys()) cuda::attach_backtrack_keys(*dev);
-                return view();
-            }
-#endif
-            if (host_keys.slots.empty()) host_keys = build_backtrack_keys(host.view());
-            BvhView v = view();
-            v.keys = host_keys.view();
-            return v;
-        }
-#if GROVE_WITH_CUDA
-        if (where.cuda && (cuda::kernel_needs_bvh4(kernel) || cuda::kernel_needs_mtbvh(kernel))) {
-            std::lock_guard<std::mutex> lock(wide_mutex);
+        if (where.cuda) {
             cuda::attach_for_kernel(*dev, kernel);
-            return view();
+            return dev->view();
         }
 #endif
-        const bool wide = kernel.rfind("ylitie_", 0) == 0 || kernel == "cwbvh";
-        if (wide) {
-            std::lock_guard<std::mutex> lock(wide_mutex);
-#if GROVE_WITH_CUDA
-            if (where.cuda) {
-                if (!dev->has_cwbvh()) cuda::attach_cwbvh(*dev);
-            } else
-#endif
-                if (host_wide.nodes.empty()) host_wide = collapse_cwbvh(host.view());
+        const CpuKernel k = kernel.empty() ? default_cpu_kernel : parse_cpu_kernel(kernel);
+        BvhView v = host.view();
+        if (uses_backtrack_keys(k)) {
+            if (host_keys.slots.empty()) host_keys = build_backtrack_keys(v);
+            v.keys = host_keys.view();
         }
-        BvhView v = view();
-        if (wide && !where.cuda) v.wide = host_wide.view();
+        if (k == CpuKernel::ylitie_cwbvh || k == CpuKernel::ylitie_cwbvh_nearest) {
+            if (host_wide.nodes.empty()) host_wide = collapse_cwbvh(v);
+            v.wide = host_wide.view();
+        }
+        if (k == CpuKernel::stack_bvh4) {
+            if (host_bvh4.nodes.empty()) host_bvh4 = collapse_bvh4(v);
+            v.quad = host_bvh4.view();
+        }
+        if (k == CpuKernel::stackless_hachisuka) {
+            if (host_mt.nodes.empty()) host_mt = thread_mtbvh(v);
+            v.mt = host_mt.view();
+        }
         return v;
     }
     mutable HostCwbvh host_wide;
     mutable HostBacktrackKeys host_keys;
-    mutable HostMtbvh host_mt;  // stackless_hachisuka on the CPU: threaded on first use
-    const HostMtbvh& mtbvh() const {
-        std::lock_guard<std::mutex> lock(wide_mutex);
-        if (host_mt.nodes.empty()) host_mt = thread_mtbvh(host.view());
-        return host_mt;
-    }
     mutable HostBvh4 host_bvh4;  // stack_bvh4 on the CPU: collapsed on first use
-    const HostBvh4& bvh4() const {
-        std::lock_guard<std::mutex> lock(wide_mutex);
-        if (host_bvh4.nodes.empty()) host_bvh4 = collapse_bvh4(host.view());
-        return host_bvh4;
-    }
+    mutable HostMtbvh host_mt;   // stackless_hachisuka on the CPU: threaded on first use
     HostBvh host_copy() const {
 #if GROVE_WITH_CUDA
         if (where.cuda) {
@@ -657,10 +640,7 @@ void trace_host(const PyBvh& b, const Ray* rays, Hit* hits, int64_t n, bool any_
         return;
     }
     const CpuKernel k = kernel.empty() ? default_cpu_kernel : parse_cpu_kernel(kernel);
-    BvhView v = b.view_for(kernel);
-    if (k == CpuKernel::stack_bvh4) v.quad = b.bvh4().view();
-    if (k == CpuKernel::stackless_hachisuka) v.mt = b.mtbvh().view();
-    trace_cpu(v, rays, hits, n, any_hit, k);
+    trace_cpu(b.view_for(kernel), rays, hits, n, any_hit, k);
 }
 
 nb::object trace(const PyBvh& b, const RayInput& in, bool any_hit, const std::string& kernel, uintptr_t stream,

@@ -1,6 +1,5 @@
-// The threaded trees' per-node steps (MtbvhNode): what attach_mtbvh runs on the device, one
-// thread per inner node, and what the host's thread_mtbvh is checked against
-// (Traverse.MtbvhStepsEqualTheHostThreading). A node finds its place by climbing its parent
+// The threaded trees' per-node steps (MtbvhNode): thread_mtbvh runs them on the CPU's threads and
+// attach_mtbvh on the device, one thread per inner node (and octant). A node finds its place by climbing its parent
 // links to the root: its entry count by adding itself to every ancestor's (step 1), its entry
 // position in an octant's tree as the sum of the entries that come before it on the way down
 // (step 2), so no pass has to wait for another node's result.
@@ -64,8 +63,9 @@ GROVE_HD int mtbvh_on_root_path(const BvhNode* nodes, int32_t node_count, int32_
 
 // Step 1, per inner node i (sizes zeroed): adds i's own entries (itself and its leaves with
 // triangles) to the entry count of i and of every ancestor. False for a broken tree: an inner
-// child out of range or not linking back to i, a root with a parent, or a path longer than
-// max_edges.
+// child out of range, not linking back to i or in both slots, a root with a parent, or a path
+// longer than max_edges. Where every node passes, the nodes on root paths form a tree, so the
+// counts are exact and step 2 writes every entry once, in range. O(nodes x depth).
 GROVE_HD bool mtbvh_count_step(const BvhNode* nodes, int32_t node_count, int32_t max_edges, int32_t i,
                                int32_t* sizes) {
     const int on = mtbvh_on_root_path(nodes, node_count, i, max_edges);
@@ -77,7 +77,8 @@ GROVE_HD bool mtbvh_count_step(const BvhNode* nodes, int32_t node_count, int32_t
             own += mtbvh_is_empty_leaf(c) ? 0 : 1;
             continue;
         }
-        if (c <= 0 || c >= node_count || parent_index(nodes[c].parent) != i) return false;
+        // An inner child named twice would get two places in the trees but one count.
+        if (c <= 0 || c >= node_count || parent_index(nodes[c].parent) != i || nodes[i].child[1 - k] == c) return false;
     }
     for (int32_t n = i;;) {
 #if GROVE_ON_DEVICE

@@ -169,32 +169,20 @@ void DeviceBvh::upload(const HostBvh& h) {
     mt_entry_count = 0;
 }
 
-namespace {
-// The tree's nodes copied to the host, as a view, for the layouts made there (attach_bvh4,
-// attach_mtbvh). Waits for the device first: the tree may still be in the making on a stream.
-BvhView host_nodes(const DeviceBvh& bvh, std::vector<BvhNode>& nodes) {
-    GROVE_CUDA_CHECK(cudaDeviceSynchronize());
-    nodes.resize(bvh.node_count);
+void attach_bvh4(DeviceBvh& bvh) {
+    if (bvh.node_count <= 0) throw Error("attach_bvh4: the tree has no nodes");
+    bvh.quad_node_count = 0;
+    GROVE_CUDA_CHECK(cudaDeviceSynchronize());  // the tree may still be in the making on a stream
+    std::vector<BvhNode> nodes(bvh.node_count);
     GROVE_CUDA_CHECK(
         cudaMemcpy(nodes.data(), bvh.nodes.data(), sizeof(BvhNode) * nodes.size(), cudaMemcpyDeviceToHost));
     BvhView v{};
     v.nodes = nodes.data();
     v.node_count = bvh.node_count;
-    return v;
-}
-template <class T>
-void upload_all(DeviceBuffer& to, const std::vector<T>& from) {
-    to.reserve(sizeof(T) * from.size());
-    GROVE_CUDA_CHECK(cudaMemcpy(to.data(), from.data(), sizeof(T) * from.size(), cudaMemcpyHostToDevice));
-}
-}  // namespace
-
-void attach_bvh4(DeviceBvh& bvh) {
-    if (bvh.node_count <= 0) throw Error("attach_bvh4: the tree has no nodes");
-    bvh.quad_node_count = 0;
-    std::vector<BvhNode> nodes;
-    const HostBvh4 q = collapse_bvh4(host_nodes(bvh, nodes));
-    upload_all(bvh.quad_nodes, q.nodes);
+    const HostBvh4 q = collapse_bvh4(v);
+    bvh.quad_nodes.reserve(sizeof(Bvh4Node) * q.nodes.size());
+    GROVE_CUDA_CHECK(
+        cudaMemcpy(bvh.quad_nodes.data(), q.nodes.data(), sizeof(Bvh4Node) * q.nodes.size(), cudaMemcpyHostToDevice));
     bvh.quad_node_count = static_cast<int32_t>(q.nodes.size());
     bvh.quad_depth = q.depth;
 }
@@ -223,8 +211,8 @@ void attach_mtbvh(DeviceBvh& bvh, cudaStream_t stream) {
     GROVE_CUDA_CHECK(cudaStreamSynchronize(stream));
     if (broken)
         throw Error(
-            "attach_mtbvh: a child does not link back to its parent, the root has a parent, or the tree is "
-            "deeper than its depth field says");
+            "attach_mtbvh: a child is out of range, does not link back to its parent or is named twice, the root "
+            "has a parent, or the tree is deeper than its depth field says");
     const int64_t count = int64_t{root} + 1;  // and the end entry
     if (root <= 0 || 8 * count >= int64_t{done_ref})
         throw Error("attach_mtbvh: the tree's " + std::to_string(root) +
